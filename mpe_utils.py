@@ -1,0 +1,215 @@
+"""Building and wrapping the mpe2 environments: the only code maddpg.py and maddpg_ps.py share.
+
+What lives here is about the environment, not the algorithm:
+- which mpe2 scenarios exist and which count flags (--n-agents, --n-good, ...) each takes;
+- each agent's observation size and action layout (movement part, communication part);
+- the agent classes of the paper (same reward function, same spaces);
+- the scenario's task metrics (simple_spread's benchmark data, predator-prey touches);
+- writing an episode as a GIF.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+from typing import Any
+
+import numpy as np
+
+# mpe2 draws with pygame-ce; nothing here opens a window, so never ask for a display.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+
+class ConfigError(ValueError):
+    """Bad user input: the scripts print it as one line and exit with status 2."""
+
+
+# Scenario name -> (mpe2 module, {count flag of our CLI: keyword of the mpe2 constructor}).
+# The count flags are our names, so that a flag means the same thing in every scenario.
+SCENARIOS: dict[str, tuple[str, dict[str, str]]] = {
+    "simple": ("simple_v3", {}),
+    "simple_adversary": ("simple_adversary_v3", {"n_good": "N"}),
+    "simple_crypto": ("simple_crypto_v3", {}),
+    "simple_push": ("simple_push_v3", {}),
+    "simple_reference": ("simple_reference_v3", {}),
+    "simple_speaker_listener": ("simple_speaker_listener_v4", {}),
+    "simple_spread": ("simple_spread_v3", {"n_agents": "N"}),
+    "simple_tag": (
+        "simple_tag_v3",
+        {"n_good": "num_good", "n_adversaries": "num_adversaries", "n_obstacles": "num_obstacles"},
+    ),
+    "simple_world_comm": (
+        "simple_world_comm_v3",
+        {
+            "n_good": "num_good",
+            "n_adversaries": "num_adversaries",  # mpe2 counts the leader among them
+            "n_obstacles": "num_obstacles",
+            "n_food": "num_food",
+            "n_forests": "num_forests",
+        },
+    ),
+    "simple_formation": ("simple_formation_v1", {"n_agents": "N"}),
+    "simple_line": ("simple_line_v1", {"n_agents": "N"}),
+    "collect_treasure": (
+        "collect_treasure_v1",
+        {"n_collectors": "num_collectors", "n_deposits": "num_deposits", "n_treasures": "num_treasures"},
+    ),
+}
+
+# Every count flag any scenario takes (the CLI has one field for each).
+COUNT_FLAGS = sorted({flag for _, flags in SCENARIOS.values() for flag in flags})
+
+# Counts that may be 0 (a scenario without obstacles, food or forests still works).
+_MAY_BE_ZERO = {"n_obstacles", "n_food", "n_forests"}
+
+
+def flag_name(field: str) -> str:
+    return "--" + field.replace("_", "-")
+
+
+def scenario_kwargs(env_id: str, counts: dict[str, int | None]) -> dict[str, int]:
+    """The mpe2 constructor's count keywords for `counts` (our flag names, None = not given).
+
+    Raises ConfigError for an unknown scenario, a count flag the scenario does not take,
+    or a count out of range."""
+    if env_id not in SCENARIOS:
+        raise ConfigError(f"unknown --env {env_id!r}; choose one of: {', '.join(SCENARIOS)}")
+    _, accepted = SCENARIOS[env_id]
+    kwargs: dict[str, int] = {}
+    for flag, value in counts.items():
+        if value is None:
+            continue
+        if flag not in accepted:
+            takes = ", ".join(flag_name(f) for f in accepted) or "no count flags"
+            raise ConfigError(f"{flag_name(flag)} does not apply to --env {env_id} (it takes: {takes})")
+        low = 0 if flag in _MAY_BE_ZERO else 1
+        if value < low:
+            raise ConfigError(f"{flag_name(flag)} must be >= {low}, got {value}")
+        kwargs[accepted[flag]] = int(value)
+    return kwargs
+
+
+def make_env(
+    env_id: str,
+    counts: dict[str, int | None] | None = None,
+    max_cycles: int = 25,
+    render_mode: str | None = None,
+    benchmark_data: bool = False,
+) -> Any:
+    """An mpe2 parallel env with continuous (soft) actions and `max_cycles`-step episodes."""
+    kwargs = scenario_kwargs(env_id, counts or {})
+    module = importlib.import_module(f"mpe2.{SCENARIOS[env_id][0]}")
+    extra: dict[str, Any] = {"benchmark_data": True} if benchmark_data else {}
+    return module.parallel_env(
+        continuous_actions=True, max_cycles=max_cycles, render_mode=render_mode, **kwargs, **extra
+    )
+
+
+def env_config(env_id: str, counts: dict[str, int | None], max_cycles: int) -> dict[str, Any]:
+    """What identifies an environment configuration (saved in checkpoints, compared on load)."""
+    return {"env": env_id, "counts": scenario_kwargs(env_id, counts), "max_cycles": int(max_cycles)}
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    name: str
+    role: str  # the name without its number: agent, adversary, leadadversary, speaker, ...
+    obs_dim: int
+    action_parts: tuple[int, ...]  # sizes of the one-hot-like parts: (5,) move, (5, 4) move+say
+
+    @property
+    def action_dim(self) -> int:
+        return sum(self.action_parts)
+
+
+def agent_specs(env: Any) -> list[AgentSpec]:
+    """One AgentSpec per agent, in env.possible_agents order."""
+    world = env.unwrapped.world
+    by_name = {agent.name: agent for agent in world.agents}
+    specs = []
+    for name in env.possible_agents:
+        agent = by_name[name]
+        parts = []
+        if agent.movable:
+            parts.append(world.dim_p * 2 + 1)  # no-op, -x, +x, -y, +y
+        if not agent.silent:
+            parts.append(world.dim_c)
+        assert sum(parts) == env.action_space(name).shape[0], (name, parts)
+        specs.append(
+            AgentSpec(
+                name=name,
+                role=name.rsplit("_", 1)[0],
+                obs_dim=int(env.observation_space(name).shape[0]),
+                action_parts=tuple(parts),
+            )
+        )
+    return specs
+
+
+def agent_classes(specs: list[AgentSpec]) -> dict[str, list[int]]:
+    """The paper's classes: agents with the same reward function (the role in the name) and
+    the same observation and action spaces, so that one agent's networks fit another's.
+
+    Returns {class name: agent indices}, in the order the classes first appear."""
+    classes: dict[str, list[int]] = {}
+    shapes: dict[str, tuple[int, tuple[int, ...]]] = {}
+    for index, spec in enumerate(specs):
+        key = spec.role
+        shape = (spec.obs_dim, spec.action_parts)
+        if key in shapes and shapes[key] != shape:
+            # Same role, other spaces (no mpe2 scenario does this today): keep them apart.
+            key = f"{spec.role}_obs{spec.obs_dim}_act{'x'.join(map(str, spec.action_parts))}"
+        shapes.setdefault(key, shape)
+        classes.setdefault(key, []).append(index)
+    for key, indices in classes.items():
+        # the scripts act per class on a contiguous block of the joint observation
+        if indices != list(range(indices[0], indices[-1] + 1)):
+            raise ConfigError(f"the agents of class {key} are not listed together: {[specs[i].name for i in indices]}")
+    return classes
+
+
+# --------------------------------------------------------------------------- task metrics
+def task_metrics_supported(env_id: str) -> bool:
+    return env_id in ("simple_spread", "simple_tag", "simple_world_comm")
+
+
+def step_task_metrics(env_id: str, infos: dict[str, Any], agent_names: list[str]) -> dict[str, float]:
+    """One step's task metrics from the env's benchmark data (make_env(benchmark_data=True)).
+
+    simple_spread: collisions (summed over agents, so each colliding pair counts twice, as
+    mpe2 reports them), the sum over landmarks of the nearest agent's distance, and the
+    number of occupied landmarks. simple_tag, simple_world_comm: touches, the number of
+    (adversary, good agent) pairs in contact."""
+    if env_id == "simple_spread":
+        data = [infos[name]["benchmark_data"] for name in agent_names]
+        # every agent reports the same landmark terms; take agent 0's
+        return {
+            "collisions": float(sum(d[1] for d in data)),
+            "min_dist_sum": float(data[0][2]),
+            "occupied_landmarks": float(data[0][3]),
+        }
+    if env_id in ("simple_tag", "simple_world_comm"):
+        return {"touches": float(sum(infos[name]["benchmark_data"] for name in agent_names))}
+    return {}
+
+
+def summarize_task_metrics(env_id: str, episodes: list[dict[str, float]], max_cycles: int) -> dict[str, float]:
+    """Means over episodes of per-episode sums (and, for distances, per-step means)."""
+    if not episodes:
+        return {}
+    keys = episodes[0].keys()
+    out = {f"{key}_per_episode": float(np.mean([ep[key] for ep in episodes])) for key in keys}
+    if "min_dist_sum_per_episode" in out:
+        out["mean_min_dist_sum_per_step"] = out.pop("min_dist_sum_per_episode") / max_cycles
+    if "occupied_landmarks_per_episode" in out:
+        out["mean_occupied_landmarks_per_step"] = out.pop("occupied_landmarks_per_episode") / max_cycles
+    return out
+
+
+def write_gif(frames: list[np.ndarray], path: str, fps: int = 10) -> None:
+    """Frames (H, W, 3 uint8) as an animated GIF (Pillow ships with matplotlib)."""
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
