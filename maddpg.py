@@ -262,6 +262,12 @@ def actor_loss(q: torch.Tensor, logits: torch.Tensor, logit_reg: float) -> torch
     return -q.mean() + logit_reg * (logits ** 2).mean()
 
 
+def replace_agent_action(joint_actions: torch.Tensor, agent_slice: slice, action: torch.Tensor) -> torch.Tensor:
+    """[L13] a_1..mu_i(o_i)..a_N: agent i's columns replaced by its policy's action (which carries
+    the gradient), every other agent's action as sampled from the buffer."""
+    return torch.cat([joint_actions[:, :agent_slice.start], action, joint_actions[:, agent_slice.stop:]], dim=-1)
+
+
 @torch.no_grad()
 def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) -> None:
     """tf.clip_by_norm on every gradient tensor on its own: g <- g * max_norm / max(||g||, max_norm).
@@ -405,8 +411,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
     logits = actors[i](obs[:, obs_slices[i]])
     policy_action = gumbel_softmax_sample(logits, action_parts[i])
-    start, stop = action_slices[i].start, action_slices[i].stop
-    joint_actions = torch.cat([actions[:, :start], policy_action, actions[:, stop:]], dim=-1)
+    joint_actions = replace_agent_action(actions, action_slices[i], policy_action)
     pg_loss = actor_loss(critics[i](obs, joint_actions), logits, args.logit_reg)
     actor_params = list(actors[i].parameters())
     actor_optimizers[i].zero_grad()
@@ -454,19 +459,9 @@ def load_checkpoint(path: str) -> dict[str, Any]:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # a truncated or foreign file: say so in one line
         raise ConfigError(f"{path!r} is not a readable checkpoint ({type(error).__name__})")
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT or "actors" not in checkpoint:
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT or "actor" not in checkpoint:
         raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
     return checkpoint
-
-
-def check_checkpoint_env(checkpoint: dict[str, Any], config: dict[str, Any], path: str) -> None:
-    saved = checkpoint["env_config"]
-    if saved != config:
-        raise ConfigError(
-            f"checkpoint {path!r} is for env {saved['env']} {saved['counts']} max_cycles {saved['max_cycles']}, "
-            f"not the requested {config['env']} {config['counts']} max_cycles {config['max_cycles']}; "
-            f"pass the checkpoint's --env and count flags"
-        )
 
 
 def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
@@ -507,6 +502,7 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
         "return_per_agent": {name: float(returns[:, i].mean()) for i, name in enumerate(names)},
         "return_per_class": {c: float(returns[:, idx].mean()) for c, idx in classes.items()},
         "team_return": float(returns.sum(axis=1).mean()),
+        "return_per_episode": returns.mean(axis=1).tolist(),  # mean over agents, one per episode
         "task_metrics": mpe_utils.summarize_task_metrics(env_id, metrics, max_cycles),
     }
 
@@ -539,14 +535,12 @@ if __name__ == "__main__":
                 if value != getattr(defaults, field) and value != saved[field]:
                     raise ConfigError(f"{mpe_utils.flag_name(field)} {value} differs from the checkpoint's {saved[field]}; "
                                       f"a resumed run keeps its configuration")
-            overrides = {field: getattr(args, field) for field in RESUME_OVERRIDABLE}
-            args = Args(**{**saved, **overrides})
+            overrides = {field: getattr(args, field) for field in RESUME_OVERRIDABLE
+                         if getattr(args, field) != getattr(defaults, field)}
+            args = Args(**{**saved, **overrides, "resume": args.resume})
             if args.total_episodes <= checkpoint["episode"]:
                 raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
                                   f"pass --total-episodes above that to continue")
-        env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles)
-        if checkpoint is not None:
-            check_checkpoint_env(checkpoint, env_config, args.resume or args.evaluate)
     except ConfigError as error:
         fail(str(error))
 
@@ -559,6 +553,12 @@ if __name__ == "__main__":
 
     env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles)
     specs = mpe_utils.agent_specs(env)
+    env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
+    if checkpoint is not None:
+        try:
+            mpe_utils.check_env_config(checkpoint["env_config"], env_config, args.resume or args.evaluate)
+        except ConfigError as error:
+            fail(str(error))
     names = [spec.name for spec in specs]
     n_agents = len(specs)
     classes = mpe_utils.agent_classes(specs)
@@ -627,6 +627,7 @@ if __name__ == "__main__":
     minibatch_rng = np.random.default_rng([args.seed, 1])  # minibatch indices [L10]
     global_step, episode, wall_seconds, policy_evolution_seconds = 0, 0, 0.0, 0.0
     episode_returns: list[np.ndarray] = []
+    episode_end_steps: list[int] = []
     if args.resume:
         run_dir = os.path.dirname(os.path.abspath(args.resume))
         run_name = checkpoint["run_name"]
@@ -634,6 +635,7 @@ if __name__ == "__main__":
         global_step, episode = checkpoint["global_step"], checkpoint["episode"]
         wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
         episode_returns = list(checkpoint["episode_returns"].numpy())
+        episode_end_steps = checkpoint["episode_end_steps"].tolist()
         action_rng.bit_generator.state = checkpoint["rng"]["action"]
         minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -674,6 +676,7 @@ if __name__ == "__main__":
             "global_step": global_step, "episode": episode, "wall_seconds": wall_seconds,
             "policy_evolution_seconds": policy_evolution_seconds,
             "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
+            "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
             "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
                     "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state},
         }
@@ -681,6 +684,15 @@ if __name__ == "__main__":
             state["buffer"] = buffer.state_dict()
         atomic_write_bytes(path, lambda tmp: torch.save(state, tmp))
         return path
+
+    def write_returns_csv() -> None:
+        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means)."""
+        def write(tmp: str) -> None:
+            with open(tmp, "w") as f:
+                f.write(",".join(["episode", "env_step", *names]) + "\n")
+                for number, (end_step, returns) in enumerate(zip(episode_end_steps, episode_returns), start=1):
+                    f.write(f"{number},{end_step}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
+        atomic_write_bytes(os.path.join(run_dir, "returns.csv"), write)
 
     def summary(status: str) -> dict[str, Any]:
         returns = np.array(episode_returns[-1000:]).reshape(-1, n_agents)
@@ -776,6 +788,7 @@ if __name__ == "__main__":
 
             episode += 1
             episode_returns.append(episode_return)
+            episode_end_steps.append(global_step)
             if global_step - last_return_log_step >= args.log_every:
                 # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
                 recent = np.array(episode_returns[-(episode - last_return_log_episode):])
@@ -802,10 +815,12 @@ if __name__ == "__main__":
                 wall_seconds += time.perf_counter() - segment_start
                 save_checkpoint()
                 segment_start = time.perf_counter()  # checkpoint writing is not training time
-            obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
+            if episode < args.total_episodes:
+                obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
     except NonFiniteError as error:
         wall_seconds += time.perf_counter() - segment_start
         writer.close()
+        write_returns_csv()
         write_json(os.path.join(run_dir, "summary.json"), {**summary("failed"), "error": str(error)})
         fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept")
     wall_seconds += time.perf_counter() - segment_start
@@ -828,6 +843,7 @@ if __name__ == "__main__":
             os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
             mpe_utils.write_gif(frames, os.path.join(run_dir, "videos", f"episode_{episode}.gif"))
     writer.close()
+    write_returns_csv()
     write_json(os.path.join(run_dir, "summary.json"), result)
     print(f"{status}: {episode} episodes, {global_step} steps, {result['seconds_per_1000_episodes']:.1f} s/1000 episodes; "
           f"final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())

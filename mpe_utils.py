@@ -106,11 +106,6 @@ def make_env(
     )
 
 
-def env_config(env_id: str, counts: dict[str, int | None], max_cycles: int) -> dict[str, Any]:
-    """What identifies an environment configuration (saved in checkpoints, compared on load)."""
-    return {"env": env_id, "counts": scenario_kwargs(env_id, counts), "max_cycles": int(max_cycles)}
-
-
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
     name: str
@@ -167,6 +162,27 @@ def agent_classes(specs: list[AgentSpec]) -> dict[str, list[int]]:
         if indices != list(range(indices[0], indices[-1] + 1)):
             raise ConfigError(f"the agents of class {key} are not listed together: {[specs[i].name for i in indices]}")
     return classes
+
+
+def env_config(env_id: str, counts: dict[str, int | None], max_cycles: int, specs: list[AgentSpec]) -> dict[str, Any]:
+    """What identifies an environment configuration: saved in checkpoints, compared on load.
+    The agents' names and shapes, not the flags, decide (an explicit --n-agents 3 is the default)."""
+    return {
+        "env": env_id, "counts": scenario_kwargs(env_id, counts), "max_cycles": int(max_cycles),
+        "agents": [[spec.name, spec.obs_dim, list(spec.action_parts)] for spec in specs],
+    }
+
+
+def check_env_config(saved: dict[str, Any], requested: dict[str, Any], path: str) -> None:
+    """ConfigError unless the checkpoint at `path` was made for the requested environment."""
+    def describe(config: dict[str, Any]) -> str:
+        agents = ", ".join(f"{name} (obs {obs})" for name, obs, _ in config["agents"])
+        return f"{config['env']} with max_cycles {config['max_cycles']} and agents {agents}"
+
+    same = all(saved[key] == requested[key] for key in ("env", "max_cycles", "agents"))
+    if not same:
+        raise ConfigError(f"checkpoint {path!r} is for {describe(saved)}, not the requested {describe(requested)}; "
+                          f"pass the checkpoint's --env, count flags and --max-cycles")
 
 
 # --------------------------------------------------------------------------- task metrics

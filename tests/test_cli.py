@@ -1,0 +1,168 @@
+"""Both scripts from the command line: training on the paper's three scenarios, saving,
+evaluation, determinism, and every kind of bad input."""
+
+import json
+import os
+
+import pytest
+import torch
+
+from helpers import SCRIPTS, SHORT, only_run_dir, run, scalar_tags, summary_of
+
+SUMMARY_KEYS = {"args", "episodes", "env_steps", "wall_seconds", "seconds_per_1000_episodes",
+                "policy_evolution_seconds", "final_return_per_agent", "final_return_per_class", "status"}
+
+
+@pytest.fixture(scope="module", params=SCRIPTS)
+def trained(request, tmp_path_factory):
+    """One short simple_spread run per script, with --save-model and --capture-video."""
+    out = tmp_path_factory.mktemp(request.param.replace(".py", ""))
+    result = run(request.param, "--env", "simple_spread", *SHORT, "--save-model", "--capture-video",
+                 "--checkpoint-every", "8", output_dir=out)
+    assert result.returncode == 0, result.stderr
+    return request.param, only_run_dir(out), result
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("env_args, classes", [
+    (["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"], {"adversary": 3, "agent": 1}),
+    (["--env", "simple_world_comm"], {"leadadversary": 1, "adversary": 3, "agent": 2}),
+])
+def test_scenarios_train_and_save(script, env_args, classes, tmp_path):
+    result = run(script, *env_args, *SHORT, "--save-model", output_dir=tmp_path)
+    assert result.returncode == 0, result.stderr
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["episodes"] == 24 and summary["env_steps"] == 24 * 25
+    assert summary["policy_evolution_seconds"] > 0  # learning started
+    assert {c: len(idx) for c, idx in summary["agent_classes"].items()} == classes
+    assert set(summary["final_return_per_class"]) == set(classes)
+    assert summary["evaluation"]["task_metrics"]["touches_per_episode"] >= 0
+    assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == 24
+
+
+def test_simple_spread_run_writes_everything_a_user_looks_at(trained):
+    script, run_dir, result = trained
+    summary = summary_of(run_dir)
+    assert SUMMARY_KEYS <= set(summary) and summary["status"] == "finished"
+    assert summary["seconds_per_1000_episodes"] == pytest.approx(summary["wall_seconds"] / 24 * 1000)
+    assert 0 < summary["policy_evolution_seconds"] < summary["wall_seconds"]
+    assert summary["final_return_episodes"] == 24
+    assert set(summary["final_return_per_agent"]) == {"agent_0", "agent_1", "agent_2"}
+    mean_of_agents = sum(summary["final_return_per_agent"].values()) / 3
+    assert summary["final_return_per_class"]["agent"] == pytest.approx(mean_of_agents)
+    # progress in the terminal: episodes, return per class, speed, time left
+    lines = [line for line in result.stdout.splitlines() if line.startswith("episode ")]
+    assert len(lines) == 3 and "episode 8/24" in lines[0]
+    assert "return/agent: agent" in lines[0] and "s/1000 ep" in lines[0] and "left" in lines[0]
+    tags = scalar_tags(run_dir)
+    for tag in ["charts/episodic_return", "charts/episodic_return/agent_0", "charts/episodic_return_class/agent",
+                "losses/qf_loss/agent_0", "losses/actor_loss/agent_2", "charts/SPS"]:
+        assert tag in tags
+    assert os.path.getsize(os.path.join(run_dir, "videos", "episode_24.gif")) > 1000
+    ev = summary["evaluation"]
+    assert ev["episodes"] == 2 and set(ev["task_metrics"]) >= {"collisions_per_episode", "mean_min_dist_sum_per_step"}
+    with open(os.path.join(run_dir, "returns.csv")) as f:
+        rows = f.read().splitlines()
+    assert rows[0] == "episode,env_step,agent_0,agent_1,agent_2" and len(rows) == 25
+
+
+def test_evaluate_command_prints_returns_and_metrics(trained, tmp_path):
+    script, run_dir, _ = trained
+    result = run(script, "--evaluate", os.path.join(run_dir, "checkpoint.pt"), "--eval-episodes", "3", "--capture-video")
+    assert result.returncode == 0, result.stderr
+    assert "over 3 episodes" in result.stdout and "class agent:" in result.stdout
+    assert "collisions_per_episode" in result.stdout
+    with open(os.path.join(run_dir, "evaluation.json")) as f:
+        evaluation = json.load(f)
+    assert evaluation["episodes"] == 3 and "no Gumbel noise" in evaluation["action"]
+    assert os.path.getsize(os.path.join(run_dir, "videos", "evaluation.gif")) > 1000
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_same_seed_same_run(script, tmp_path):
+    finals = []
+    for name in ("a", "b"):
+        result = run(script, *SHORT, "--save-model", "--seed", "3", "--exp-name", name, output_dir=tmp_path / name)
+        assert result.returncode == 0, result.stderr
+        run_dir = only_run_dir(tmp_path / name)
+        checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+        finals.append((summary_of(run_dir)["final_return_per_agent"], checkpoint["actor"], checkpoint["critic"]))
+    assert finals[0][0] == finals[1][0]
+    for kind in (1, 2):
+        for a, b in zip(finals[0][kind], finals[1][kind]):
+            assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+BAD_INPUT = [
+    (["--env", "nope"], "unknown --env 'nope'; choose one of: simple, "),
+    (["--env", "simple_tag", "--n-agents", "3"], "--n-agents does not apply to --env simple_tag"),
+    (["--env", "simple_spread", "--n-good", "2"], "--n-good does not apply to --env simple_spread (it takes: --n-agents)"),
+    (["--n-agents", "0"], "--n-agents must be >= 1, got 0"),
+    (["--gamma", "1.5"], "--gamma must be in [0, 1], got 1.5"),
+    (["--tau", "0"], "--tau must be in (0, 1], got 0.0"),
+    (["--learning-rate", "0"], "--learning-rate must be a finite number > 0"),
+    (["--learning-rate", "inf"], "--learning-rate must be a finite number > 0"),
+    (["--batch-size", "0"], "--batch-size must be >= 1"),
+    (["--buffer-size", "0"], "--buffer-size must be >= 1"),
+    (["--total-episodes", "0"], "--total-episodes must be >= 1"),
+    (["--max-cycles", "0"], "--max-cycles must be >= 1"),
+    (["--learning-starts", "2000000"], "--learning-starts must be in [1, --buffer-size=1000000]"),
+    (["--train-every", "0"], "--train-every must be >= 1"),
+    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--eval-episodes", "0"], "--eval-episodes must be >= 1"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every must be >= 0"),
+    (["--cuda"], "--cuda was given but torch finds no CUDA device"),
+    (["--evaluate", "missing.pt"], "checkpoint 'missing.pt' does not exist"),
+    (["--resume", "missing.pt"], "checkpoint 'missing.pt' does not exist"),
+    (["--resume", "a.pt", "--evaluate", "b.pt"], "--resume and --evaluate exclude each other"),
+    (["--evaluate", "x.pt", "--save-model"], "--save-model does not apply to --evaluate"),
+]
+
+
+def assert_one_line_error(result, message):
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: ") and message in lines[0], lines[0]
+    assert "Traceback" not in result.stderr + result.stdout
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("args, message", BAD_INPUT)
+def test_bad_input_is_one_line_and_leaves_nothing(script, args, message, tmp_path):
+    if args == ["--cuda"] and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    out = tmp_path / "runs"
+    assert_one_line_error(run(script, *args, output_dir=out), message)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_unwritable_output_dir(script, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert_one_line_error(run(script, *SHORT, output_dir=blocker / "runs"), "cannot create the run directory")
+
+
+def test_bad_checkpoints(trained, tmp_path):
+    script, run_dir, _ = trained
+    checkpoint = os.path.join(run_dir, "checkpoint.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(open(checkpoint, "rb").read()[:5000])
+    assert_one_line_error(run(script, "--evaluate", str(truncated)), "is not a readable checkpoint")
+    text = tmp_path / "notes.pt"
+    text.write_text("hello")
+    assert_one_line_error(run(script, "--evaluate", str(text)), "is not a readable checkpoint")
+    tensor = tmp_path / "tensor.pt"
+    torch.save(torch.zeros(3), tensor)
+    assert_one_line_error(run(script, "--evaluate", str(tensor)), "is not a checkpoint of maddpg.py or maddpg_ps.py")
+    assert_one_line_error(run(script, "--evaluate", checkpoint, "--n-agents", "4"),
+                          "is for simple_spread with max_cycles 25 and agents agent_0 (obs 18)")
+    assert_one_line_error(run(script, "--evaluate", checkpoint, "--env", "simple_tag"), "not the requested simple_tag")
+    assert_one_line_error(run(script, "--resume", checkpoint, "--gamma", "0.9"),
+                          "--gamma 0.9 differs from the checkpoint's 0.95; a resumed run keeps its configuration")
+    assert_one_line_error(run(script, "--resume", checkpoint), "has already run 24 episodes")
+    other = "maddpg_ps.py" if script == "maddpg.py" else "maddpg.py"
+    assert_one_line_error(run(other, "--resume", checkpoint, "--total-episodes", "30"), f"resume it with {script}")

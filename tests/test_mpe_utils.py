@@ -1,0 +1,106 @@
+"""The environment layer: scenarios, count flags, agent classes, action layouts, task metrics."""
+
+import numpy as np
+import pytest
+
+import mpe_utils
+from mpe_utils import ConfigError
+
+
+def classes_and_specs(env_id, **counts):
+    env = mpe_utils.make_env(env_id, counts)
+    specs = mpe_utils.agent_specs(env)
+    return mpe_utils.agent_classes(specs), specs
+
+
+def test_simple_spread_is_one_class_of_n():
+    classes, specs = classes_and_specs("simple_spread", n_agents=4)
+    assert classes == {"agent": [0, 1, 2, 3]}
+    assert all(spec.action_parts == (5,) for spec in specs)
+
+
+def test_simple_tag_separates_predators_and_prey():
+    classes, specs = classes_and_specs("simple_tag", n_good=2, n_adversaries=3)
+    assert classes == {"adversary": [0, 1, 2], "agent": [3, 4]}
+    # prey and predators see different things
+    assert specs[0].obs_dim != specs[3].obs_dim
+
+
+def test_world_comm_leader_is_its_own_class_with_two_action_parts():
+    classes, specs = classes_and_specs("simple_world_comm")
+    assert classes == {"leadadversary": [0], "adversary": [1, 2, 3], "agent": [4, 5]}
+    assert specs[0].action_parts == (5, 4)
+    assert specs[1].action_parts == (5,)
+
+
+@pytest.mark.parametrize("env_id", sorted(mpe_utils.SCENARIOS))
+def test_every_scenario_builds_with_a_consistent_layout(env_id):
+    env = mpe_utils.make_env(env_id)
+    obs, _ = env.reset(seed=0)
+    specs = mpe_utils.agent_specs(env)
+    classes = mpe_utils.agent_classes(specs)
+    assert sorted(i for idx in classes.values() for i in idx) == list(range(len(specs)))
+    for spec in specs:
+        assert obs[spec.name].shape == (spec.obs_dim,)
+        assert env.action_space(spec.name).shape == (spec.action_dim,)
+    for indices in classes.values():  # a class shares shapes
+        assert len({(specs[i].obs_dim, specs[i].action_parts) for i in indices}) == 1
+
+
+def test_counts_change_the_agents():
+    _, specs = classes_and_specs("simple_world_comm", n_good=3, n_adversaries=2)
+    assert [s.role for s in specs] == ["leadadversary", "adversary", "agent", "agent", "agent"]
+
+
+@pytest.mark.parametrize("env_id, counts, message", [
+    ("nope", {}, "unknown --env 'nope'; choose one of: simple,"),
+    ("simple_tag", {"n_agents": 3}, "--n-agents does not apply to --env simple_tag (it takes: --n-good, --n-adversaries, --n-obstacles)"),
+    ("simple_push", {"n_good": 2}, "--n-good does not apply to --env simple_push (it takes: no count flags)"),
+    ("simple_spread", {"n_agents": 0}, "--n-agents must be >= 1, got 0"),
+    ("simple_tag", {"n_obstacles": -1}, "--n-obstacles must be >= 0, got -1"),
+])
+def test_bad_counts_are_one_clear_error(env_id, counts, message):
+    with pytest.raises(ConfigError) as error:
+        mpe_utils.scenario_kwargs(env_id, counts)
+    assert str(error.value).startswith(message)
+
+
+def test_classes_must_be_contiguous():
+    specs = [mpe_utils.AgentSpec("agent_0", "agent", 4, (5,)), mpe_utils.AgentSpec("adversary_0", "adversary", 4, (5,)),
+             mpe_utils.AgentSpec("agent_1", "agent", 4, (5,))]
+    with pytest.raises(ConfigError, match="not listed together"):
+        mpe_utils.agent_classes(specs)
+
+
+def test_same_role_with_other_spaces_is_another_class():
+    specs = [mpe_utils.AgentSpec("agent_0", "agent", 4, (5,)), mpe_utils.AgentSpec("agent_1", "agent", 6, (5,))]
+    assert len(mpe_utils.agent_classes(specs)) == 2
+
+
+def test_env_config_compares_agents_not_flags():
+    env = mpe_utils.make_env("simple_spread", {})
+    specs = mpe_utils.agent_specs(env)
+    default = mpe_utils.env_config("simple_spread", {}, 25, specs)
+    explicit = mpe_utils.env_config("simple_spread", {"n_agents": 3}, 25, specs)
+    mpe_utils.check_env_config(default, explicit, "x.pt")  # same agents: fine
+    other = mpe_utils.env_config("simple_spread", {}, 50, specs)
+    with pytest.raises(ConfigError, match="max_cycles 25 .* not the requested .* max_cycles 50"):
+        mpe_utils.check_env_config(default, other, "x.pt")
+
+
+def test_task_metrics_of_simple_spread_and_tag():
+    env = mpe_utils.make_env("simple_spread", {}, benchmark_data=True)
+    env.reset(seed=0)
+    names = env.possible_agents
+    _, _, _, _, infos = env.step({n: np.full(5, 0.2, np.float32) for n in names})
+    metrics = mpe_utils.step_task_metrics("simple_spread", infos, names)
+    assert set(metrics) == {"collisions", "min_dist_sum", "occupied_landmarks"}
+    assert metrics["min_dist_sum"] > 0
+    env = mpe_utils.make_env("simple_tag", {}, benchmark_data=True)
+    env.reset(seed=0)
+    names = env.possible_agents
+    _, _, _, _, infos = env.step({n: np.full(5, 0.2, np.float32) for n in names})
+    assert set(mpe_utils.step_task_metrics("simple_tag", infos, names)) == {"touches"}
+    summary = mpe_utils.summarize_task_metrics("simple_spread", [{"collisions": 2.0, "min_dist_sum": 50.0, "occupied_landmarks": 0.0},
+                                                                 {"collisions": 4.0, "min_dist_sum": 25.0, "occupied_landmarks": 25.0}], 25)
+    assert summary == {"collisions_per_episode": 3.0, "mean_min_dist_sum_per_step": 1.5, "mean_occupied_landmarks_per_step": 0.5}

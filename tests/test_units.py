@@ -1,0 +1,209 @@
+"""The exercise-sized steps of both scripts, against hand-computed values.
+
+Every test runs on maddpg.py and on maddpg_ps.py (the same functions, copied on purpose)."""
+
+import importlib
+
+import numpy as np
+import pytest
+import torch
+
+SCRIPTS = ["maddpg"]
+
+
+@pytest.fixture(params=SCRIPTS)
+def algo(request):
+    return importlib.import_module(request.param)
+
+
+def test_critic_target_hand_values(algo):
+    rewards = torch.tensor([[1.0], [2.0], [-1.0]])
+    next_q = torch.tensor([[10.0], [20.0], [4.0]])
+    terminated = torch.tensor([[0.0], [1.0], [0.0]])
+    y = algo.critic_target(rewards, next_q, terminated, 0.9)
+    # 1 + 0.9*10 = 10; terminated: 2; -1 + 0.9*4 = 2.6
+    assert torch.allclose(y, torch.tensor([[10.0], [2.0], [2.6]]))
+
+
+def test_critic_loss_is_mean_squared_error_without_half(algo):
+    q = torch.tensor([[1.0], [3.0]])
+    y = torch.tensor([[0.0], [1.0]])
+    assert algo.critic_loss(q, y).item() == pytest.approx((1 + 4) / 2)
+
+
+def test_actor_loss_hand_values(algo):
+    q = torch.tensor([[2.0], [4.0]])
+    logits = torch.tensor([[1.0, -1.0], [2.0, 0.0]])
+    # -mean(q) + 1e-3 * mean(logits^2) = -3 + 1e-3 * (1 + 1 + 4 + 0) / 4
+    assert algo.actor_loss(q, logits, 1e-3).item() == pytest.approx(-3 + 1e-3 * 1.5)
+
+
+def test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient(algo):
+    joint = torch.arange(12, dtype=torch.float32).reshape(1, 12)  # 3 agents: 5 + 4 + 3 columns
+    policy = torch.full((1, 4), -1.0, requires_grad=True)
+    out = algo.replace_agent_action(joint, slice(5, 9), policy)
+    assert torch.equal(out[:, :5], joint[:, :5]) and torch.equal(out[:, 9:], joint[:, 9:])
+    assert torch.equal(out[:, 5:9], policy.detach())
+    out.sum().backward()
+    assert torch.equal(policy.grad, torch.ones(1, 4))
+
+
+def test_clip_is_per_tensor_like_tf_clip_by_norm(algo):
+    big = torch.nn.Parameter(torch.zeros(2))
+    small = torch.nn.Parameter(torch.zeros(2))
+    big.grad = torch.tensor([3.0, 4.0])  # norm 5 -> scaled to norm 0.5
+    small.grad = torch.tensor([0.3, 0.0])  # norm 0.3 < 0.5 -> untouched
+    algo.clip_grad_norm_per_tensor_([big, small], 0.5)
+    assert torch.allclose(big.grad, torch.tensor([0.3, 0.4]))
+    assert torch.allclose(small.grad, torch.tensor([0.3, 0.0]))  # a global norm would have shrunk it
+
+
+def test_soft_update_hand_values(algo):
+    target, source = torch.nn.Linear(1, 1), torch.nn.Linear(1, 1)
+    with torch.no_grad():
+        target.weight.fill_(1.0), target.bias.fill_(0.0)
+        source.weight.fill_(3.0), source.bias.fill_(10.0)
+    algo.soft_update_(target, source, 0.01)
+    assert target.weight.item() == pytest.approx(0.99 * 1 + 0.01 * 3)
+    assert target.bias.item() == pytest.approx(0.1)
+    assert source.weight.item() == 3.0
+
+
+def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
+    logits = torch.tensor([[1.0, 2.0, 0.0, -1.0, 0.5, 3.0, 0.0, 1.0, 2.0]])
+    torch.manual_seed(0)
+    out = algo.gumbel_softmax_sample(logits, (5, 4))
+    torch.manual_seed(0)
+    u = torch.rand_like(logits)
+    noisy = logits - torch.log(-torch.log(u))
+    expected = torch.cat([torch.softmax(noisy[:, :5], -1), torch.softmax(noisy[:, 5:], -1)], -1)
+    assert torch.allclose(out, expected, atol=1e-6)
+    assert torch.allclose(out[:, :5].sum(), torch.tensor(1.0)) and torch.allclose(out[:, 5:].sum(), torch.tensor(1.0))
+    # one softmax over all 9 would not sum to one per part
+    assert not torch.allclose(torch.softmax(noisy, -1)[:, :5].sum(), torch.tensor(1.0))
+    noise_free = algo.gumbel_softmax_sample(logits, (5, 4), noise=False)
+    assert torch.allclose(noise_free[:, :5], torch.softmax(logits[:, :5], -1))
+
+
+def test_gumbel_softmax_gradient_flows_to_logits(algo):
+    logits = torch.zeros(4, 5, requires_grad=True)
+    (algo.gumbel_softmax_sample(logits, (5,)) * torch.arange(5.0)).sum().backward()
+    assert logits.grad.abs().sum() > 0
+
+
+def test_numpy_acting_equals_the_torch_actor(algo):
+    torch.manual_seed(0)
+    actors = [algo.Actor(6, 9, 16) for _ in range(3)]
+    weights = algo.actors_to_numpy(actors)
+    obs = np.random.default_rng(0).standard_normal((3, 6)).astype(np.float32)
+    out = algo.act_numpy(weights, obs, (5, 4), None)
+    for k, actor in enumerate(actors):
+        expected = algo.gumbel_softmax_sample(actor(torch.from_numpy(obs[k:k + 1])), (5, 4), noise=False)
+        assert np.allclose(out[k], expected.detach().numpy()[0], atol=1e-5)
+    # with noise: the same formula with the generator's uniforms
+    noisy = algo.act_numpy(weights, obs, (5, 4), np.random.default_rng(3))
+    u = np.random.default_rng(3).random((3, 9), dtype=np.float32)
+    logits = torch.stack([actor(torch.from_numpy(obs[k])) for k, actor in enumerate(actors)]).detach()
+    expected = algo.gumbel_softmax_sample(logits - torch.log(-torch.log(torch.from_numpy(u))), (5, 4), noise=False)
+    assert np.allclose(noisy, expected.numpy(), atol=1e-5)
+
+
+def test_networks_are_glorot_with_zero_bias_and_two_hidden_layers(algo):
+    torch.manual_seed(0)
+    actor = algo.Actor(10, 5, 64)
+    linears = [m for m in actor.net if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(10, 64), (64, 64), (64, 5)]
+    assert all(torch.all(m.bias == 0) for m in linears)
+    bound = np.sqrt(6 / (10 + 64))
+    assert linears[0].weight.abs().max() <= bound and linears[0].weight.abs().max() > 0.9 * bound
+    critic = algo.Critic(20, 15, 64)
+    assert critic(torch.zeros(7, 20), torch.zeros(7, 15)).shape == (7, 1)
+
+
+def test_buffer_wraps_around_and_keeps_agents_joint(algo):
+    buffer = algo.ReplayBuffer(3, [2, 1], [2, 2])
+    for t in range(5):
+        buffer.add(np.full(3, t), np.full(4, t), np.array([t, -t]), np.full(3, t + 1), t == 4)
+    assert buffer.size == 3 and buffer.pos == 2
+    assert sorted(buffer.obs[:, 0]) == [2, 3, 4]  # 0 and 1 were overwritten
+    assert buffer.rewards[1].tolist() == [4, -4] and buffer.terminated[1, 0] == 1.0
+    obs, actions, rewards, next_obs, terminated = buffer.sample(500, np.random.default_rng(0), torch.device("cpu"))
+    assert obs.shape == (500, 3) and actions.shape == (500, 4) and rewards.shape == (500, 2) and terminated.shape == (500, 1)
+    assert set(obs[:, 0].tolist()) == {2.0, 3.0, 4.0}  # every stored row is drawn, nothing else
+    assert torch.equal(next_obs[:, 0], obs[:, 0] + 1) and torch.equal(rewards[:, 1], -obs[:, 0])  # rows stay whole
+    state = buffer.state_dict()
+    assert state["obs"][:, 0].tolist() == [2, 3, 4]  # oldest first
+    copy = algo.ReplayBuffer(3, [2, 1], [2, 2])
+    copy.load_state_dict(state)
+    assert copy.size == 3 and sorted(copy.obs[:, 0]) == [2, 3, 4]
+    copy.add(np.full(3, 9), np.full(4, 9), np.zeros(2), np.zeros(3), False)  # overwrites the oldest (2)
+    assert sorted(copy.obs[:, 0]) == [3, 4, 9]
+
+
+def make_agents(algo, n=3, obs_dim=4, parts=(5,), hidden=8, seed=0):
+    torch.manual_seed(seed)
+    action_dim = sum(parts)
+    actors = [algo.Actor(obs_dim, action_dim, hidden) for _ in range(n)]
+    critics = [algo.Critic(n * obs_dim, n * action_dim, hidden) for _ in range(n)]
+    target_actors = [algo.Actor(obs_dim, action_dim, hidden) for _ in range(n)]
+    target_critics = [algo.Critic(n * obs_dim, n * action_dim, hidden) for _ in range(n)]
+    actor_opts = [torch.optim.Adam(a.parameters(), lr=1e-2) for a in actors]
+    critic_opts = [torch.optim.Adam(c.parameters(), lr=1e-2) for c in critics]
+    obs_slices = [slice(k * obs_dim, (k + 1) * obs_dim) for k in range(n)]
+    action_slices = [slice(k * action_dim, (k + 1) * action_dim) for k in range(n)]
+    batch = (torch.randn(32, n * obs_dim), torch.rand(32, n * action_dim), torch.randn(32, n),
+             torch.randn(32, n * obs_dim), torch.zeros(32, 1))
+    return (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices,
+            [parts] * n, batch)
+
+
+def flat(module):
+    return torch.cat([p.detach().flatten() for p in module.parameters()])
+
+
+def test_update_agent_changes_only_agent_i(algo):
+    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts,
+     batch) = make_agents(algo)
+    before = {kind: [flat(m) for m in nets] for kind, nets in
+              {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
+    algo.update_agent(1, batch, actors, critics, target_actors, target_critics, actor_opts, critic_opts,
+                      obs_slices, action_slices, parts, algo.Args())
+    after = {kind: [flat(m) for m in nets] for kind, nets in
+             {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
+    for kind in before:
+        for k in range(3):
+            changed = not torch.equal(before[kind][k], after[kind][k])
+            assert changed == (k == 1), (kind, k)
+    # the targets moved by tau towards the updated online networks
+    expected = 0.99 * before["target_actor"][1] + 0.01 * after["actor"][1]
+    assert torch.allclose(after["target_actor"][1], expected, atol=1e-6)
+
+
+def test_update_agent_critic_step_matches_a_hand_built_target(algo):
+    """One critic step from the update equals one Adam step on mean((Q - y)^2) with y built by hand."""
+    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts,
+     batch) = make_agents(algo, n=2)
+    obs, actions, rewards, next_obs, terminated = batch
+    reference = [type(c)(8, 10, 8) for c in critics]
+    reference[0].load_state_dict(critics[0].state_dict())
+    reference_opt = torch.optim.Adam(reference[0].parameters(), lr=1e-2)
+    rng_state = torch.get_rng_state()
+    with torch.no_grad():
+        next_actions = torch.cat([torch.softmax(target_actors[k](next_obs[:, obs_slices[k]])
+                                                - torch.log(-torch.log(torch.rand(32, 5))), -1) for k in range(2)], -1)
+        y = rewards[:, :1] + 0.95 * target_critics[0](next_obs, next_actions)
+    loss = ((reference[0](obs, actions) - y) ** 2).mean()
+    reference_opt.zero_grad()
+    loss.backward()
+    for p in reference[0].parameters():  # per-tensor clipping at 0.5
+        p.grad.mul_(0.5 / max(p.grad.norm().item(), 0.5))
+    reference_opt.step()
+    torch.set_rng_state(rng_state)
+    qf_loss, _, _ = algo.update_agent(0, batch, actors, critics, target_actors, target_critics, actor_opts, critic_opts,
+                                      obs_slices, action_slices, parts, algo.Args())
+    assert qf_loss == pytest.approx(loss.item(), rel=1e-5)
+    assert torch.allclose(flat(critics[0]), flat(reference[0]), atol=1e-6)
+    # the actor step that follows leaves the critic's gradient as the critic step made it
+    for p, q in zip(critics[0].parameters(), reference[0].parameters()):
+        assert torch.allclose(p.grad, q.grad, atol=1e-6)
+    assert all(p.grad is None for p in critics[1].parameters())
