@@ -1,0 +1,96 @@
+"""Runs survive interruption: signals, periodic checkpoints, exact resume, non-finite values."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, run, summary_of
+
+
+def final_state(run_dir):
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    return summary_of(run_dir), checkpoint
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_interrupted_and_resumed_run_ends_like_an_uninterrupted_one(script, tmp_path):
+    common = [*SHORT, "--checkpoint-buffer", "--save-model", "--seed", "5"]
+    assert run(script, *common, output_dir=tmp_path / "whole").returncode == 0
+    # the same run stopped at episode 10 (a checkpoint), then resumed to 24
+    first = run(script, *common, "--total-episodes", "10", output_dir=tmp_path / "parts")
+    assert first.returncode == 0, first.stderr
+    part_dir = only_run_dir(tmp_path / "parts")
+    second = run(script, "--resume", os.path.join(part_dir, "checkpoint.pt"), "--total-episodes", "24")
+    assert second.returncode == 0, second.stderr
+    whole, whole_checkpoint = final_state(only_run_dir(tmp_path / "whole"))
+    parts, parts_checkpoint = final_state(part_dir)
+    assert parts["episodes"] == whole["episodes"] == 24 and parts["env_steps"] == whole["env_steps"]
+    assert parts["final_return_per_agent"] == whole["final_return_per_agent"]
+    for kind in ("actor", "critic", "target_actor", "target_critic"):
+        for a, b in zip(whole_checkpoint[kind], parts_checkpoint[kind]):
+            assert all(torch.equal(a[k], b[k]) for k in a), kind
+    assert torch.equal(whole_checkpoint["episode_returns"], parts_checkpoint["episode_returns"])
+    with open(os.path.join(part_dir, "returns.csv")) as f:
+        assert len(f.read().splitlines()) == 25
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_resume_without_buffer_refills_it(script, tmp_path):
+    first = run(script, *SHORT, "--total-episodes", "10", "--save-model", output_dir=tmp_path)
+    assert first.returncode == 0
+    run_dir = only_run_dir(tmp_path)
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    assert "buffer" not in checkpoint  # it is large; --checkpoint-buffer keeps it
+    second = run(script, "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", "20")
+    assert second.returncode == 0, second.stderr
+    summary = summary_of(run_dir)
+    assert summary["episodes"] == 20 and summary["env_steps"] == 500 and summary["status"] == "finished"
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_with_checkpoint_and_summary(script, signum, tmp_path):
+    command = [sys.executable, os.path.join(ROOT, script), *SHORT, "--total-episodes", "100000",
+               "--print-every", "20", "--output-dir", str(tmp_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    for line in process.stdout:  # wait until training is under way, past learning_starts
+        if line.startswith("episode 20/"):
+            break
+    process.send_signal(signum)
+    sent = time.monotonic()
+    stdout, stderr = process.communicate(timeout=60)
+    assert time.monotonic() - sent < 10
+    assert process.returncode == 0, stderr
+    assert "continue with --resume" in stdout
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert summary["status"] == "interrupted" and 20 <= summary["episodes"] < 100000
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    assert checkpoint["episode"] == summary["episodes"]
+    assert not [name for name in os.listdir(run_dir) if ".tmp" in name]  # nothing half-written
+    resumed = run(script, "--resume", os.path.join(run_dir, "checkpoint.pt"),
+                  "--total-episodes", str(summary["episodes"] + 4))
+    assert resumed.returncode == 0, resumed.stderr
+    assert summary_of(run_dir)["episodes"] == summary["episodes"] + 4
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_non_finite_values_stop_the_run_and_keep_the_last_good_checkpoint(script, tmp_path):
+    # lr 1e30 sends the weights to inf within a few updates
+    result = run(script, *SHORT, "--total-episodes", "200", "--learning-starts", "300", "--checkpoint-every", "4",
+                 "--learning-rate", "1e30", output_dir=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: non-finite") and "of agent agent_" in lines[0]
+    assert "at env step" in lines[0] and "Traceback" not in result.stderr
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert summary["status"] == "failed" and "non-finite" in summary["error"]
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    assert checkpoint["episode"] <= summary["episodes"]
+    assert all(torch.isfinite(t).all() for state in checkpoint["actor"] for t in state.values())
