@@ -761,21 +761,21 @@ if __name__ == "__main__":
 
                 if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
                     update_start = time.perf_counter()
-                    losses = []
+                    losses = {}
                     for i in range(n_agents):  # [L9]
                         batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] own minibatch
-                        losses.append(update_agent(i, batch, actors, critics, target_actors, target_critics,
-                                                   actor_optimizers, critic_optimizers, obs_slices, action_slices,
-                                                   action_parts, args))
+                        losses[i] = update_agent(i, batch, actors, critics, target_actors, target_critics,
+                                                 actor_optimizers, critic_optimizers, obs_slices, action_slices,
+                                                 action_parts, args)
                     acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
                     policy_evolution_seconds += time.perf_counter() - update_start
-                    if not np.isfinite(losses).all():
-                        bad_agent = int(np.nonzero(~np.isfinite(losses).all(axis=1))[0][0])
-                        bad_net = first_non_finite([(kind, nets[bad_agent]) for kind, nets in networks.items()])
+                    bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
+                    if bad_agents:
+                        bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
                         raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
-                                             f"of agent {names[bad_agent]} at env step {global_step}")
+                                             f"of agent {names[bad_agents[0]]} at env step {global_step}")
                     if global_step - last_log_step >= args.log_every:
-                        for i, (qf_loss, pg_loss, q_mean) in enumerate(losses):
+                        for i, (qf_loss, pg_loss, q_mean) in losses.items():
                             writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, global_step)
                             writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, global_step)
                             writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, global_step)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-SCRIPTS = ["maddpg"]
+SCRIPTS = ["maddpg", "maddpg_ps"]
 
 
 @pytest.fixture(params=SCRIPTS)

@@ -1,0 +1,1011 @@
+# MADDPG-PS: MADDPG via parameter sharing among homogeneous agents, the method of "A Novel Method
+# for Improving the Training Efficiency of Deep Multi-Agent Reinforcement Learning" (IEEE Access
+# 2019; shared/paper), on the mpe2 particle environments. This file is maddpg.py with only what the
+# method changes: `diff maddpg.py maddpg_ps.py` reads as the paper's contribution.
+# README.md, "Implementation details", lists every departure (DEVIATION Dn below) and every choice
+# where the paper is open (In below).
+#
+# Algorithm 1 of the paper (MADDPG via Parameters Sharing), as the lines are tagged in this file:
+#  [Alg1 L1]  Initialize environment, agents network parameters
+#  [Alg1 L2]  for episode = 1 to max episode do
+#  [Alg1 L3]    for step = 1 to max step do
+#  [Alg1 L4]      each agent k, a_k = mu x_k
+#  [Alg1 L5]      x', r <- (a_1, ..., a_n) at state x
+#  [Alg1 L6]      replay buffer D <- (x, a, r, x')
+#  [Alg1 L7]      for class = 1 to sum class do
+#  [Alg1 L8]        for each class, agent i = random(agent_class)
+#  [Alg1 L9]        sample minibatch (x, a, r, x') from D
+#  [Alg1 L10]       update the critic network: Eqs. (5)-(6), grad L(theta'_ij) =
+#                     E[(Q_i(s_11..s_nk, a_11..a_nk | theta'_ij) - Q_target)^2 dQ_i/dtheta'_ij]
+#  [Alg1 L11]       update the actor network: Eq. (4), grad J(mu_ij) =
+#                     E[grad mu_ij(a_ij|o_ij) grad_{a_ij} Q_i(s_11..s_nk, a_11..a_nk)]|_{a_ij = mu_ij(o_ij)}
+#  [Alg1 L12]       if every n episodes then
+#  [Alg1 L13]         for agent in class do
+#  [Alg1 L14]           net var(agent) = net_parameters(agent_i) * a + net_parameters(agent) * (1 - a)
+#  [Alg1 L15]         end for
+#  [Alg1 L16]       end if
+#  [Alg1 L17]     end for
+#  [Alg1 L18]   end for
+#  [Alg1 L19] end for
+# [Alg1 L7]-[Alg1 L16] run at each policy evolution, once every `train_every` (100) environment
+# steps as in MADDPG. The MADDPG steps that the method keeps carry the tags of MADDPG's algorithm:
+#
+# MADDPG, Algorithm 1 of Lowe et al. (2017), as the lines are tagged in this file:
+#  [L1]  for episode = 1 to M do
+#  [L2]    initialize a random process N for action exploration
+#          (here: Gumbel noise in a Gumbel-Softmax sample of each actor's logits)
+#  [L3]    receive initial state x
+#  [L4]    for t = 1 to max-episode-length do
+#  [L5]      for each agent i, select action a_i = mu_theta_i(o_i) + N_t w.r.t. the current policy
+#  [L6]      execute actions a = (a_1, ..., a_N) and observe reward r and new state x'
+#  [L7]      store (x, a, r, x') in replay buffer D
+#  [L8]      x <- x'
+#  [L9]      for agent i = 1 to N do
+#  [L10]       sample a random minibatch of S samples (x^j, a^j, r^j, x'^j) from D
+#  [L11]       set y^j = r_i^j + gamma * Q'_i(x'^j, a'_1, ..., a'_N) |_{a'_k = mu'_k(o_k^j)}
+#  [L12]       update the critic by minimizing L(theta_i) = 1/S sum_j (y^j - Q_i(x^j, a_1^j..a_N^j))^2
+#  [L13]       update the actor using the sampled policy gradient
+#              grad J ~ 1/S sum_j grad mu_i(o_i^j) grad_{a_i} Q_i(x^j, a_1^j..a_i..a_N^j)|_{a_i=mu_i(o_i^j)}
+#  [L14]     end for
+#  [L15]     update target network parameters for each agent i: theta'_i <- tau theta_i + (1-tau) theta'_i
+#  [L16]   end for
+#  [L17] end for
+# As in openai/maddpg, [L9]-[L15] run once every `train_every` (100) environment steps, and each
+# agent's targets are soft-updated right after its own actor step, inside the [L9] loop.
+import json
+import os
+import random
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Literal, Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+
+import mpe_utils
+from mpe_utils import ConfigError
+
+ALGORITHM = "maddpg_ps"
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment (part of the run directory's name)"""
+    seed: int = 1
+    """seed of the experiment (networks, exploration noise, minibatches, environment)"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True` (CleanRL)"""
+    cuda: bool = False
+    """if toggled, networks and updates run on CUDA (off by default: 64-unit MLPs are faster on the CPU)"""
+    torch_threads: int = 1
+    """torch intra-op threads; 1 is fastest for these small networks and safe for parallel runs"""
+    track: bool = False
+    """if toggled, the run is tracked with Weights and Biases (needs `pip install wandb`)"""
+    wandb_project_name: str = "maddpg_ps"
+    """the wandb project name"""
+    wandb_entity: Optional[str] = None
+    """the entity (team) of wandb's project"""
+    capture_video: bool = False
+    """if toggled, a noise-free episode is saved as a GIF in the run's `videos/` folder at the end"""
+    save_model: bool = False
+    """if toggled, the final agents are saved to `runs/{run_name}/checkpoint.pt` and evaluated"""
+    output_dir: str = "runs"
+    """the folder that holds run directories"""
+
+    # Environment (mpe2)
+    env: str = "simple_spread"
+    """the mpe2 scenario: simple_spread, simple_tag, simple_world_comm, or any other of mpe_utils.SCENARIOS"""
+    n_agents: Optional[int] = None
+    """simple_spread, simple_formation, simple_line: number of agents (mpe2 default: 3, 4, 4)"""
+    n_good: Optional[int] = None
+    """simple_tag (default 1), simple_world_comm (2), simple_adversary (2): number of good agents"""
+    n_adversaries: Optional[int] = None
+    """simple_tag (default 3), simple_world_comm (4, counting the leader): number of adversaries"""
+    n_obstacles: Optional[int] = None
+    """simple_tag (default 2), simple_world_comm (1): number of obstacles"""
+    n_food: Optional[int] = None
+    """simple_world_comm: number of food landmarks (default 2)"""
+    n_forests: Optional[int] = None
+    """simple_world_comm: number of forests (default 2)"""
+    n_collectors: Optional[int] = None
+    """collect_treasure: number of collectors (default 6)"""
+    n_deposits: Optional[int] = None
+    """collect_treasure: number of deposits (default 2)"""
+    n_treasures: Optional[int] = None
+    """collect_treasure: number of treasures (default 6)"""
+    max_cycles: int = 25
+    """episode length in environment steps (openai/maddpg: max_episode_len 25)"""
+
+    # Algorithm
+    total_episodes: int = 60000
+    """number of training episodes (openai/maddpg: num_episodes 60000)"""
+    learning_rate: float = 1e-2
+    """Adam learning rate of actors and critics (paper V.A.2 and openai/maddpg: 1e-2)"""
+    gamma: float = 0.95
+    """discount factor gamma (paper V.A.2 and openai/maddpg: 0.95)"""
+    tau: float = 0.01
+    """target smoothing coefficient (paper V.A.2: p = 0.01; openai/maddpg: polyak 1 - 1e-2)"""
+    batch_size: int = 1024
+    """minibatch size of each agent's update (openai/maddpg: 1024)"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity in transitions (openai/maddpg: 1e6)"""
+    learning_starts: int = 25600
+    """transitions in the buffer before updates start (openai/maddpg: batch_size * max_episode_len)"""
+    train_every: int = 100
+    """environment steps between policy evolutions (paper V.A.2 and openai/maddpg: 100)"""
+    hidden_dim: int = 64
+    """units in each of the two hidden layers (paper V.A.2 and openai/maddpg: 64)"""
+    grad_clip: float = 0.5
+    """each gradient tensor is clipped to this norm on its own (openai/maddpg: grad_norm_clipping 0.5)"""
+    logit_reg: float = 1e-3
+    """weight of the mean squared actor logits in the actor loss (openai/maddpg: 1e-3)"""
+
+    # Parameter sharing (the paper, IV.B and V.A.2)
+    ps_classes: Optional[list[str]] = None
+    """the classes that share (default: all; `none`: no class shares, which is MADDPG); the others train as in maddpg.py"""
+    share_every: int = 100
+    """environment steps between shares of a class, at the start of training (paper V.A.2: 100 steps; I3)"""
+    alpha: float = 0.95
+    """soft sharing factor: theta_k <- alpha theta_i + (1 - alpha) theta_k (paper V.A.2: 0.95; I1)"""
+    share_nets: tuple[Literal["actor", "critic", "target_actor", "target_critic"], ...] = (
+        "actor", "critic", "target_actor", "target_critic")
+    """the networks that are shared (paper IV: all four; its future work (1): only some; I2)"""
+    share_schedule: Literal["linear", "constant"] = "linear"
+    """how the share interval changes: from --share-every to --share-every-end (paper V.A.2; I4)"""
+    share_every_end: int = 1000
+    """the share interval, in environment steps, that the linear schedule reaches (I4)"""
+    share_schedule_fraction: float = 1.0
+    """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
+    share_noise: float = 0.0
+    """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
+
+    # Progress, logging, checkpoints, evaluation
+    print_every: int = 500
+    """episodes between progress lines in the terminal"""
+    log_every: int = 1000
+    """environment steps between TensorBoard logs of losses and SPS"""
+    checkpoint_every: int = 0
+    """episodes between checkpoints (0: only at the end with --save-model, and on Ctrl-C/SIGTERM)"""
+    checkpoint_buffer: bool = False
+    """if toggled, checkpoints also hold the replay buffer, so a resumed run continues exactly"""
+    resume: Optional[str] = None
+    """path of a checkpoint.pt to continue, in its own run directory, with its own configuration"""
+    evaluate: Optional[str] = None
+    """path of a checkpoint.pt to evaluate without exploration noise instead of training"""
+    eval_episodes: int = 10
+    """episodes of a noise-free evaluation (--evaluate, and --save-model at the end)"""
+
+
+# Flags a resumed run may change; every other flag must match the checkpoint's value.
+RESUME_OVERRIDABLE = {
+    "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
+    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes",
+}
+SHARE_NETS = ("actor", "critic", "target_actor", "target_critic")
+# Flags that only make sense in evaluation mode, and flags that make no sense there.
+TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track"}
+
+
+def counts_of(args: Args) -> dict[str, Optional[int]]:
+    return {flag: getattr(args, flag) for flag in mpe_utils.COUNT_FLAGS}
+
+
+def validate_args(args: Args) -> None:
+    """One ConfigError naming the first bad value and its valid range."""
+    def need(ok: bool, message: str) -> None:
+        if not ok:
+            raise ConfigError(message)
+
+    mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
+    need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
+    need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
+    need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
+    need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
+         f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
+    need(0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
+    need(0.0 < args.tau <= 1.0, f"--tau must be in (0, 1], got {args.tau}")
+    need(args.batch_size >= 1, f"--batch-size must be >= 1, got {args.batch_size}")
+    need(args.buffer_size >= 1, f"--buffer-size must be >= 1, got {args.buffer_size}")
+    need(1 <= args.learning_starts <= args.buffer_size,
+         f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}")
+    need(args.train_every >= 1, f"--train-every must be >= 1, got {args.train_every}")
+    need(args.hidden_dim >= 1, f"--hidden-dim must be >= 1, got {args.hidden_dim}")
+    need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
+    need(args.logit_reg >= 0, f"--logit-reg must be >= 0, got {args.logit_reg}")
+    need(args.torch_threads >= 1, f"--torch-threads must be >= 1, got {args.torch_threads}")
+    need(args.print_every >= 1, f"--print-every must be >= 1, got {args.print_every}")
+    need(args.log_every >= 1, f"--log-every must be >= 1, got {args.log_every}")
+    need(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    need(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
+    need(args.share_every >= 1, f"--share-every must be >= 1, got {args.share_every}")
+    need(0.0 <= args.alpha <= 1.0, f"--alpha must be in [0, 1], got {args.alpha}")
+    need(len(args.share_nets) >= 1 and len(set(args.share_nets)) == len(args.share_nets),
+         f"--share-nets takes distinct names among {', '.join(SHARE_NETS)}, got {' '.join(args.share_nets) or 'none'}")
+    need(args.share_every_end >= 1, f"--share-every-end must be >= 1, got {args.share_every_end}")
+    need(0.0 < args.share_schedule_fraction <= 1.0,
+         f"--share-schedule-fraction must be in (0, 1], got {args.share_schedule_fraction}")
+    if args.share_schedule == "constant":
+        defaults = Args()
+        for field in ("share_every_end", "share_schedule_fraction"):
+            need(getattr(args, field) == getattr(defaults, field),
+                 f"{mpe_utils.flag_name(field)} does not apply to --share-schedule constant")
+    need(np.isfinite(args.share_noise) and args.share_noise >= 0, f"--share-noise must be >= 0, got {args.share_noise}")
+    need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
+    need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
+    if args.evaluate:
+        defaults = Args()
+        for field in sorted(TRAINING_ONLY):
+            need(getattr(args, field) == getattr(defaults, field),
+                 f"{mpe_utils.flag_name(field)} does not apply to --evaluate")
+    if args.track:
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
+
+
+# ---------------------------------------------------------------------------- networks
+def mlp(in_dim: int, out_dim: int, hidden_dim: int) -> nn.Sequential:
+    """openai/maddpg's mlp_model: two ReLU hidden layers, linear output, Glorot-uniform weights
+    and zero biases (TF's fully_connected defaults)."""
+    net = nn.Sequential(
+        nn.Linear(in_dim, hidden_dim), nn.ReLU(),
+        nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
+        nn.Linear(hidden_dim, out_dim),
+    )
+    for layer in net:
+        if isinstance(layer, nn.Linear):
+            nn.init.xavier_uniform_(layer.weight)
+            nn.init.zeros_(layer.bias)
+    return net
+
+
+class Actor(nn.Module):
+    """mu_i: own observation -> action logits (one block of logits per action part)."""
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden_dim: int):
+        super().__init__()
+        self.net = mlp(obs_dim, action_dim, hidden_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
+class Critic(nn.Module):
+    """Q_i: all agents' observations, then all agents' actions -> one value (centralized critic)."""
+
+    def __init__(self, joint_obs_dim: int, joint_action_dim: int, hidden_dim: int):
+        super().__init__()
+        self.net = mlp(joint_obs_dim + joint_action_dim, 1, hidden_dim)
+
+    def forward(self, joint_obs: torch.Tensor, joint_actions: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([joint_obs, joint_actions], dim=-1))
+
+
+# ---------------------------------------------------------------------------- exercise-sized steps
+def gumbel_softmax_sample(logits: torch.Tensor, action_parts: tuple[int, ...], noise: bool = True) -> torch.Tensor:
+    """[L5] openai/maddpg's SoftCategoricalPd.sample: softmax(logits - log(-log u)), u ~ U[0, 1),
+    temperature 1, one softmax per action part (world_comm leader: move 5 + say 4).
+    Gradients flow through the softmax. noise=False gives the noise-free softmax(logits)."""
+    if noise:
+        logits = logits - torch.log(-torch.log(torch.rand_like(logits)))
+    if len(action_parts) == 1:
+        return softmax_rows(logits)
+    return torch.cat([softmax_rows(part) for part in logits.split(list(action_parts), dim=-1)], dim=-1)
+
+
+def softmax_rows(logits: torch.Tensor) -> torch.Tensor:
+    """F.softmax(logits, dim=-1). Computed over dim 0 of the transpose because torch's CPU kernel
+    is about 6x slower over a last dimension of 5 than over a first one (same values)."""
+    return F.softmax(logits.t(), dim=0).t()
+
+
+def critic_target(rewards: torch.Tensor, next_q: torch.Tensor, terminated: torch.Tensor, gamma: float) -> torch.Tensor:
+    """[L11] Eq. (6): y = r_i + gamma * Q'_i(x', a'). Episodes that end by the time limit are not
+    terminated, so they bootstrap (openai/maddpg stores done = False)."""
+    return rewards + gamma * (1.0 - terminated) * next_q
+
+
+def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """[L12] mean((Q_i(x, a) - y)^2), no 1/2 factor (openai/maddpg)."""
+    return ((q - y) ** 2).mean()
+
+
+def actor_loss(q: torch.Tensor, logits: torch.Tensor, logit_reg: float) -> torch.Tensor:
+    """[L13] -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + logit_reg * mean(logits^2) (openai/maddpg)."""
+    return -q.mean() + logit_reg * (logits ** 2).mean()
+
+
+def replace_agent_action(joint_actions: torch.Tensor, agent_slice: slice, action: torch.Tensor) -> torch.Tensor:
+    """[L13] a_1..mu_i(o_i)..a_N: agent i's columns replaced by its policy's action (which carries
+    the gradient), every other agent's action as sampled from the buffer."""
+    return torch.cat([joint_actions[:, :agent_slice.start], action, joint_actions[:, agent_slice.stop:]], dim=-1)
+
+
+@torch.no_grad()
+def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) -> None:
+    """tf.clip_by_norm on every gradient tensor on its own: g <- g * max_norm / max(||g||, max_norm).
+    (Not torch's clip_grad_norm_, which scales all tensors by one global norm.)"""
+    grads = [p.grad for p in parameters if p.grad is not None]
+    norms = torch.stack(torch._foreach_norm(grads))
+    scales = max_norm / norms.clamp(min=max_norm)
+    torch._foreach_mul_(grads, list(scales.unbind()))
+
+
+@torch.no_grad()
+def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """[L15] theta' <- tau * theta + (1 - tau) * theta'."""
+    for target_param, param in zip(target.parameters(), source.parameters()):
+        target_param.lerp_(param, tau)
+
+
+# ---------------------------------------------------------------------------- parameter sharing
+def resolve_ps_classes(ps_classes: Optional[list[str]], classes: dict[str, list[int]], env_id: str) -> list[str]:
+    """The classes that share: all by default, none with `none`, else the named ones."""
+    if ps_classes is None:
+        return list(classes)
+    if ps_classes == ["none"]:
+        return []
+    for name in ps_classes:
+        if name not in classes:
+            raise ConfigError(f"--ps-classes {name} is not a class of {env_id}; its classes are: {', '.join(classes)} (or none)")
+    return [name for name in classes if name in ps_classes]
+
+
+def share_interval(progress: float, start: int, end: int, schedule: str, fraction: float) -> int:
+    """[Alg1 L12] Environment steps between two shares of a class when `progress` (in [0, 1]) of
+    the training episodes is done (I4): constant, or linear from start to end over `fraction`."""
+    if schedule == "constant":
+        return start
+    return int(round(start + (end - start) * min(progress / fraction, 1.0)))
+
+
+@torch.no_grad()
+def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
+                        share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator) -> None:
+    """[Alg1 L13]-[Alg1 L15] Soft sharing from the updated agent i to every other agent k of its
+    class: theta_k <- alpha * theta_i + (1 - alpha) * theta_k (I1), for each network in share_nets
+    (I2). With noise_std > 0 each k receives theta_i + N(0, noise_std^2) (the paper's future work).
+    Optimizer states are left as they are (I6)."""
+    for kind in share_nets:
+        sent = list(networks[kind][source].parameters())
+        for k in indices:
+            if k == source:
+                continue
+            for param, source_param in zip(networks[kind][k].parameters(), sent):
+                if noise_std > 0:
+                    noise = rng.standard_normal(source_param.shape, dtype=np.float32) * noise_std
+                    source_param = source_param + torch.from_numpy(noise).to(source_param.device)
+                param.lerp_(source_param, alpha)  # lerp at weight 1 is an exact copy, at 0 no change
+
+
+@torch.no_grad()
+def mean_pairwise_distance(modules: list[nn.Module]) -> float:
+    """The mean L2 distance between the flattened parameters of every pair of the modules."""
+    flat = torch.stack([torch.cat([p.flatten() for p in module.parameters()]) for module in modules])
+    return torch.pdist(flat).mean().item()
+
+
+# ---------------------------------------------------------------------------- acting
+# Acting runs every environment step on one observation per agent, where torch's per-call
+# overhead costs about 3x a plain numpy forward pass. So each class's actors are copied to numpy,
+# stacked (they have the same shapes), and the class acts in one batched pass. The copies are
+# refreshed after every policy evolution, so they always equal the torch actors.
+def actors_to_numpy(actors: list[Actor]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per layer: weights (k, in, out) and biases (k, 1, out) of k same-shaped actors."""
+    per_actor = [[m for m in actor.net if isinstance(m, nn.Linear)] for actor in actors]
+    return [
+        (np.stack([layers[depth].weight.detach().cpu().numpy().T for layers in per_actor]),
+         np.stack([layers[depth].bias.detach().cpu().numpy()[None, :] for layers in per_actor]))
+        for depth in range(len(per_actor[0]))
+    ]
+
+
+def act_numpy(weights: list[tuple[np.ndarray, np.ndarray]], obs: np.ndarray, action_parts: tuple[int, ...],
+              rng: Optional[np.random.Generator]) -> np.ndarray:
+    """[L5] gumbel_softmax_sample in numpy for k agents of one class, one observation each:
+    obs (k, obs_dim) -> actions (k, action_dim). rng=None gives the noise-free softmax(logits)."""
+    hidden = obs[:, None, :]
+    for depth, (weight, bias) in enumerate(weights):
+        hidden = hidden @ weight + bias
+        if depth < len(weights) - 1:
+            hidden = np.maximum(hidden, 0.0)
+    logits = hidden[:, 0, :]
+    if rng is not None:
+        logits = logits - np.log(-np.log(rng.random(logits.shape, dtype=np.float32)))
+    parts = np.split(logits, np.cumsum(action_parts)[:-1], axis=1)
+    exps = [np.exp(part - part.max(axis=1, keepdims=True)) for part in parts]
+    return np.concatenate([exp / exp.sum(axis=1, keepdims=True) for exp in exps], axis=1)
+
+
+def act_joint(class_weights: list[list[tuple[np.ndarray, np.ndarray]]], joint_obs: np.ndarray,
+              class_layouts: list[tuple[slice, int, tuple[int, ...]]], rng: Optional[np.random.Generator]) -> np.ndarray:
+    """[L5] Every agent's action, concatenated in agent order (mpe2 lists a class's agents together).
+    class_layouts: per class, the slice of the joint observation, the agent count, the action parts."""
+    return np.concatenate([
+        act_numpy(weights, joint_obs[span].reshape(count, -1), parts, rng).reshape(-1)
+        for weights, (span, count, parts) in zip(class_weights, class_layouts)
+    ])
+
+
+# ---------------------------------------------------------------------------- replay buffer
+class ReplayBuffer:
+    """[L7] Transitions of all agents, stored joint: one row holds every agent's observation (in
+    agent order, concatenated), every action, every reward and every next observation, so that a
+    minibatch for one agent is four row gathers. Overwrites the oldest row when full."""
+
+    def __init__(self, capacity: int, obs_dims: list[int], action_dims: list[int]):
+        self.capacity = capacity
+        self.obs = np.zeros((capacity, sum(obs_dims)), dtype=np.float32)
+        self.actions = np.zeros((capacity, sum(action_dims)), dtype=np.float32)
+        self.rewards = np.zeros((capacity, len(obs_dims)), dtype=np.float32)
+        self.next_obs = np.zeros((capacity, sum(obs_dims)), dtype=np.float32)
+        self.terminated = np.zeros((capacity, 1), dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray, terminated: bool) -> None:
+        self.obs[self.pos] = obs
+        self.actions[self.pos] = actions
+        self.rewards[self.pos] = rewards
+        self.next_obs[self.pos] = next_obs
+        self.terminated[self.pos] = terminated
+        self.pos = (self.pos + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> tuple[torch.Tensor, ...]:
+        """[L10] Uniform with replacement, like openai/maddpg's make_index."""
+        index = rng.integers(0, self.size, size=batch_size)
+        return tuple(
+            torch.from_numpy(np.take(array, index, axis=0)).to(device)  # np.take: 2x faster than array[index]
+            for array in (self.obs, self.actions, self.rewards, self.next_obs, self.terminated)
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        # Rows in insertion order from the oldest, so a smaller or larger buffer can be refilled.
+        order = (np.arange(self.size) + (self.pos if self.size == self.capacity else 0)) % self.capacity
+        arrays = {name: torch.from_numpy(getattr(self, name)[order].copy())
+                  for name in ("obs", "actions", "rewards", "next_obs", "terminated")}
+        return {"capacity": self.capacity, "size": self.size, **arrays}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["capacity"] != self.capacity:
+            raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
+        size = state["size"]
+        for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
+            getattr(self, name)[:size] = state[name].numpy()
+        self.size = size
+        self.pos = size % self.capacity
+
+
+# ---------------------------------------------------------------------------- one agent's update
+class NonFiniteError(RuntimeError):
+    """A loss or a parameter became NaN or infinite."""
+
+
+def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], critics: list[Critic],
+                 target_actors: list[Actor], target_critics: list[Critic],
+                 actor_optimizers: list[torch.optim.Optimizer], critic_optimizers: list[torch.optim.Optimizer],
+                 obs_slices: list[slice], action_slices: list[slice], action_parts: list[tuple[int, ...]],
+                 args: Args) -> tuple[float, float, float]:
+    """[L11]-[L15] for agent i on its own minibatch. Returns (critic loss, actor loss, mean Q)."""
+    obs, actions, rewards, next_obs, terminated = batch
+    n_agents = len(actors)
+
+    # [L11] a'_k = Gumbel-Softmax sample of target actor k (openai/maddpg samples, with fresh noise)
+    with torch.no_grad():
+        next_actions = torch.cat([
+            gumbel_softmax_sample(target_actors[k](next_obs[:, obs_slices[k]]), action_parts[k])
+            for k in range(n_agents)
+        ], dim=-1)
+        next_q = target_critics[i](next_obs, next_actions)
+        y = critic_target(rewards[:, i:i + 1], next_q, terminated, args.gamma)
+
+    # [L12] critic step
+    q = critics[i](obs, actions)
+    qf_loss = critic_loss(q, y)
+    critic_optimizers[i].zero_grad()
+    qf_loss.backward()
+    clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
+    critic_optimizers[i].step()
+
+    # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
+    logits = actors[i](obs[:, obs_slices[i]])
+    policy_action = gumbel_softmax_sample(logits, action_parts[i])
+    joint_actions = replace_agent_action(actions, action_slices[i], policy_action)
+    pg_loss = actor_loss(critics[i](obs, joint_actions), logits, args.logit_reg)
+    actor_params = list(actors[i].parameters())
+    actor_optimizers[i].zero_grad()
+    pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
+    clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
+    actor_optimizers[i].step()
+
+    # [L15] openai/maddpg soft-updates agent i's targets right after its own update
+    soft_update_(target_actors[i], actors[i], args.tau)
+    soft_update_(target_critics[i], critics[i], args.tau)
+    return qf_loss.item(), pg_loss.item(), q.mean().item()
+
+
+def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str]:
+    for name, module in named_modules:
+        for param in module.parameters():
+            if not torch.isfinite(param).all():
+                return name
+    return None
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def atomic_write_bytes(path: str, write: Any) -> None:
+    """Write through a temporary file in the same folder, then rename: never half-written."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_json(path: str, data: dict[str, Any]) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2)
+    atomic_write_bytes(path, write)
+
+
+def load_checkpoint(path: str) -> dict[str, Any]:
+    if not os.path.isfile(path):
+        raise ConfigError(f"checkpoint {path!r} does not exist")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated or foreign file: say so in one line
+        raise ConfigError(f"{path!r} is not a readable checkpoint ({type(error).__name__})")
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT or "actor" not in checkpoint:
+        raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
+    return checkpoint
+
+
+def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
+    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
+    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
+    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
+            for idx in classes.values()]
+
+
+def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
+             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
+    """Noise-free episodes: each agent plays softmax(logits) per action part (no Gumbel noise).
+    env must be built with benchmark_data=True where the scenario has task metrics."""
+    names = [spec.name for spec in specs]
+    classes = mpe_utils.agent_classes(specs)
+    layouts = class_layouts_of(specs, classes)
+    weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    action_splits = np.cumsum([spec.action_dim for spec in specs])[:-1]
+    returns = np.zeros((episodes, len(specs)))
+    metrics = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        episode_metrics: dict[str, float] = {}
+        for _ in range(max_cycles):
+            if frames is not None and episode == 0:
+                frames.append(env.render())
+            joint_action = act_joint(weights, np.concatenate([obs[name] for name in names]), layouts, None)
+            obs, rewards, terminations, truncations, infos = env.step(dict(zip(names, np.split(joint_action, action_splits))))
+            returns[episode] += [rewards[name] for name in names]
+            for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
+                episode_metrics[key] = episode_metrics.get(key, 0.0) + value
+            if any(terminations.values()) or any(truncations.values()):
+                break
+        metrics.append(episode_metrics)
+    return {
+        "episodes": episodes,
+        "action": "softmax(logits) per action part, no Gumbel noise",
+        "return_per_agent": {name: float(returns[:, i].mean()) for i, name in enumerate(names)},
+        "return_per_class": {c: float(returns[:, idx].mean()) for c, idx in classes.items()},
+        "team_return": float(returns.sum(axis=1).mean()),
+        "return_per_episode": returns.mean(axis=1).tolist(),  # mean over agents, one per episode
+        "task_metrics": mpe_utils.summarize_task_metrics(env_id, metrics, max_cycles),
+    }
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def format_duration(seconds: float) -> str:
+    seconds = int(max(seconds, 0))
+    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    # ---------------------------------------------------------------- checks, before anything is written
+    try:
+        validate_args(args)
+        checkpoint = None
+        if args.resume or args.evaluate:
+            checkpoint = load_checkpoint(args.resume or args.evaluate)
+        if args.resume:
+            if checkpoint["algorithm"] != ALGORITHM:
+                raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; resume it with {checkpoint['algorithm']}.py")
+            defaults, saved = Args(), checkpoint["args"]
+            for field, value in asdict(args).items():
+                if field in RESUME_OVERRIDABLE or field not in saved:
+                    continue
+                if value != getattr(defaults, field) and value != saved[field]:
+                    raise ConfigError(f"{mpe_utils.flag_name(field)} {value} differs from the checkpoint's {saved[field]}; "
+                                      f"a resumed run keeps its configuration")
+            overrides = {field: getattr(args, field) for field in RESUME_OVERRIDABLE
+                         if getattr(args, field) != getattr(defaults, field)}
+            args = Args(**{**saved, **overrides, "resume": args.resume})
+            if args.total_episodes <= checkpoint["episode"]:
+                raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
+                                  f"pass --total-episodes above that to continue")
+    except ConfigError as error:
+        fail(str(error))
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if args.cuda else "cpu")
+
+    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles)
+    specs = mpe_utils.agent_specs(env)
+    env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
+    if checkpoint is not None:
+        try:
+            mpe_utils.check_env_config(checkpoint["env_config"], env_config, args.resume or args.evaluate)
+        except ConfigError as error:
+            fail(str(error))
+    names = [spec.name for spec in specs]
+    n_agents = len(specs)
+    classes = mpe_utils.agent_classes(specs)
+    try:
+        sharing_classes = resolve_ps_classes(args.ps_classes, classes, args.env)
+    except ConfigError as error:
+        fail(str(error))
+    obs_dims = [spec.obs_dim for spec in specs]
+    action_dims = [spec.action_dim for spec in specs]
+    action_parts = [spec.action_parts for spec in specs]
+    obs_offsets, action_offsets = np.cumsum([0] + obs_dims), np.cumsum([0] + action_dims)
+    obs_slices = [slice(int(obs_offsets[i]), int(obs_offsets[i + 1])) for i in range(n_agents)]
+    action_slices = [slice(int(action_offsets[i]), int(action_offsets[i + 1])) for i in range(n_agents)]
+
+    # ---------------------------------------------------------------- networks [Alg1 L1]
+    # Every network gets its own random initialization: openai/maddpg does not copy the online
+    # weights into the targets at the start.
+    actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
+    critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
+    target_actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
+    target_critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
+    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
+    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
+    # fused=True: the same Adam in one kernel per step instead of a dozen (2.5x faster here)
+    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
+    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
+    networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
+    optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
+
+    def load_networks(state: dict[str, Any], with_optimizers: bool) -> None:
+        try:
+            for kind, nets in networks.items():
+                for net, net_state in zip(nets, state[kind], strict=True):
+                    net.load_state_dict(net_state)
+            if with_optimizers:
+                for kind, opts in optimizers.items():
+                    for opt, opt_state in zip(opts, state[f"{kind}_optimizers"], strict=True):
+                        opt.load_state_dict(opt_state)
+        except (RuntimeError, ValueError, KeyError) as error:
+            fail(f"the checkpoint's networks do not fit this configuration ({str(error).splitlines()[0]})")
+
+    # ---------------------------------------------------------------- evaluation mode
+    if args.evaluate:
+        load_networks(checkpoint, with_optimizers=False)
+        eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
+                                      render_mode="rgb_array" if args.capture_video else None,
+                                      benchmark_data=mpe_utils.task_metrics_supported(args.env))
+        frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames)
+        run_dir = os.path.dirname(os.path.abspath(args.evaluate))
+        print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
+        for class_name, value in result["return_per_class"].items():
+            print(f"  mean episode return per agent, class {class_name}: {value:.3f}")
+        for key, value in result["task_metrics"].items():
+            print(f"  {key}: {value:.3f}")
+        try:
+            write_json(os.path.join(run_dir, "evaluation.json"), {"checkpoint": args.evaluate, **result})
+            if frames:
+                os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
+                gif = os.path.join(run_dir, "videos", "evaluation.gif")
+                mpe_utils.write_gif(frames, gif)
+                print(f"  episode 0 written to {gif}")
+        except OSError as error:
+            fail(f"cannot write into {run_dir!r}: {error.strerror}")
+        sys.exit(0)
+
+    # ---------------------------------------------------------------- run directory (only now: input is valid)
+    buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
+    action_rng = np.random.default_rng([args.seed, 0])  # exploration noise [L2]
+    minibatch_rng = np.random.default_rng([args.seed, 1])  # minibatch indices [L10]
+    # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the rest
+    # of the run's randomness does not depend on them
+    share_rng = np.random.default_rng([args.seed, 2])
+    last_share_step: dict[str, int] = {}
+    global_step, episode, wall_seconds, policy_evolution_seconds, sharing_seconds = 0, 0, 0.0, 0.0, 0.0
+    episode_returns: list[np.ndarray] = []
+    episode_end_steps: list[int] = []
+    if args.resume:
+        run_dir = os.path.dirname(os.path.abspath(args.resume))
+        run_name = checkpoint["run_name"]
+        load_networks(checkpoint, with_optimizers=True)
+        global_step, episode = checkpoint["global_step"], checkpoint["episode"]
+        wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
+        sharing_seconds, last_share_step = checkpoint["sharing_seconds"], checkpoint["last_share_step"]
+        share_rng.bit_generator.state = checkpoint["rng"]["share"]
+        episode_returns = list(checkpoint["episode_returns"].numpy())
+        episode_end_steps = checkpoint["episode_end_steps"].tolist()
+        action_rng.bit_generator.state = checkpoint["rng"]["action"]
+        minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        if "buffer" in checkpoint:
+            try:
+                buffer.load_state_dict(checkpoint["buffer"])
+            except ConfigError as error:
+                fail(str(error))
+    else:
+        run_name = f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}"
+        run_dir = os.path.join(args.output_dir, run_name)
+        try:
+            os.makedirs(run_dir)
+        except OSError as error:
+            fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
+    if not os.access(run_dir, os.W_OK):
+        fail(f"the run directory {run_dir!r} is not writable")
+
+    from torch.utils.tensorboard import SummaryWriter  # imported late: it is slow to import
+
+    if args.track:
+        import wandb
+
+        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                   config=vars(args), name=run_name, id=run_name, resume="allow", save_code=True)
+    # purge_step drops events a killed run logged after its last checkpoint
+    writer = SummaryWriter(run_dir, purge_step=global_step if args.resume else None)
+    if not args.resume:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+
+    def save_checkpoint() -> str:
+        path = os.path.join(run_dir, "checkpoint.pt")
+        state = {
+            "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": env_config,
+            "run_name": run_name, "agent_names": names, "agent_classes": classes,
+            **{kind: [net.state_dict() for net in nets] for kind, nets in networks.items()},
+            **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in optimizers.items()},
+            "global_step": global_step, "episode": episode, "wall_seconds": wall_seconds,
+            "policy_evolution_seconds": policy_evolution_seconds,
+            "sharing_seconds": sharing_seconds, "last_share_step": last_share_step,
+            "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
+            "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
+            "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
+                    "share": share_rng.bit_generator.state,
+                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state},
+        }
+        if args.checkpoint_buffer:
+            state["buffer"] = buffer.state_dict()
+        atomic_write_bytes(path, lambda tmp: torch.save(state, tmp))
+        return path
+
+    def write_returns_csv() -> None:
+        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means)."""
+        def write(tmp: str) -> None:
+            with open(tmp, "w") as f:
+                f.write(",".join(["episode", "env_step", *names]) + "\n")
+                for number, (end_step, returns) in enumerate(zip(episode_end_steps, episode_returns), start=1):
+                    f.write(f"{number},{end_step}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
+        atomic_write_bytes(os.path.join(run_dir, "returns.csv"), write)
+
+    def summary(status: str) -> dict[str, Any]:
+        returns = np.array(episode_returns[-1000:]).reshape(-1, n_agents)
+        final = returns.mean(axis=0) if len(returns) else np.full(n_agents, np.nan)
+        return {
+            "algorithm": ALGORITHM, "status": status, "run_name": run_name, "args": asdict(args),
+            "env_config": env_config, "agent_classes": classes,
+            "episodes": episode, "env_steps": global_step, "wall_seconds": wall_seconds,
+            "seconds_per_1000_episodes": wall_seconds / max(episode, 1) * 1000,
+            "policy_evolution_seconds": policy_evolution_seconds,
+            "sharing_seconds": sharing_seconds,  # part of policy_evolution_seconds
+            "sharing": {"ps_classes": sharing_classes, "share_every": args.share_every, "alpha": args.alpha,
+                        "share_nets": list(args.share_nets), "share_schedule": args.share_schedule,
+                        "share_every_end": args.share_every_end,
+                        "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
+                        "share_step": "environment steps (I3)",
+                        "final_share_interval": share_interval(episode / args.total_episodes, args.share_every,
+                                                               args.share_every_end, args.share_schedule,
+                                                               args.share_schedule_fraction)},
+            "final_return_episodes": len(returns),
+            "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
+            "final_return_per_class": {c: float(final[idx].mean()) for c, idx in classes.items()},
+            "final_team_return": float(final.sum()),
+            "torch_threads": args.torch_threads, "device": str(device), "torch_version": torch.__version__,
+        }
+
+    # Ctrl-C / SIGTERM: finish the current episode, then checkpoint and stop. A second one kills.
+    stop_signal: list[int] = []
+
+    def request_stop(signum: int, frame: Any) -> None:
+        if stop_signal:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        stop_signal.append(signum)
+        print(f"\n{signal.Signals(signum).name}: stopping after this episode (again to kill at once)", flush=True)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+
+    # ---------------------------------------------------------------- training loop
+    print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
+          + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
+          + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run_dir}",
+          flush=True)
+    class_layouts = class_layouts_of(specs, classes)
+    action_splits = action_offsets[1:-1]
+    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    obs_dict, _ = env.reset(seed=args.seed)  # [L3]
+    if args.resume:
+        # continue the env's random stream exactly where the checkpoint left it
+        env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
+        obs_dict, _ = env.reset()
+    status = "finished"
+    segment_start = time.perf_counter()
+    print_start, print_episode = segment_start, episode
+    last_log_step, last_log_time = global_step, segment_start
+    last_return_log_step, last_return_log_episode = global_step, episode
+    try:
+        while episode < args.total_episodes:  # [L1] [Alg1 L2]
+            obs = np.concatenate([obs_dict[name] for name in names])
+            episode_return = np.zeros(n_agents)
+            for step in range(args.max_cycles):  # [L4] [Alg1 L3]
+                # [L5] [Alg1 L4] a_i = Gumbel-Softmax sample of mu_i(o_i)
+                joint_action = act_joint(acting_weights, obs, class_layouts, action_rng)
+                # [L6] [Alg1 L5]
+                next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
+                    dict(zip(names, np.split(joint_action, action_splits))))
+                next_obs = np.concatenate([next_obs_dict[name] for name in names])
+                rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+                terminated = any(terminations.values())
+                # [L7] [Alg1 L6] the time limit (truncation) is not stored: it bootstraps
+                buffer.add(obs, joint_action, rewards, next_obs, terminated)
+                obs = next_obs  # [L8]
+                episode_return += rewards
+                global_step += 1
+
+                if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
+                    update_start = time.perf_counter()
+                    losses = {}
+                    interval = share_interval(episode / args.total_episodes, args.share_every, args.share_every_end,
+                                              args.share_schedule, args.share_schedule_fraction)
+                    log_now = global_step - last_log_step >= args.log_every
+                    distances: dict[str, dict[str, float]] = {}
+                    for class_name, indices in classes.items():  # [Alg1 L7]
+                        sharing = class_name in sharing_classes
+                        # [Alg1 L8] one agent of a sharing class; every agent of the others, as in MADDPG
+                        updated = [indices[share_rng.integers(len(indices))]] if sharing else indices
+                        for i in updated:  # [L9]
+                            batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] [Alg1 L9]
+                            # [Alg1 L10]-[Alg1 L11] agent i's own reward and critic over all agents
+                            losses[i] = update_agent(i, batch, actors, critics, target_actors, target_critics,
+                                                     actor_optimizers, critic_optimizers, obs_slices, action_slices,
+                                                     action_parts, args)
+                        # [Alg1 L12] I3: "every n steps" counts environment steps, checked at policy evolutions
+                        due = class_name not in last_share_step or global_step - last_share_step[class_name] >= interval
+                        if sharing and len(indices) > 1 and due:
+                            if log_now:
+                                distances[class_name] = {f"before/{kind}": mean_pairwise_distance(
+                                    [networks[kind][k] for k in indices]) for kind in ("actor", "critic")}
+                            share_start = time.perf_counter()
+                            share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha,
+                                                args.share_noise, share_rng)  # [Alg1 L13]-[Alg1 L15]
+                            sharing_seconds += time.perf_counter() - share_start
+                            last_share_step[class_name] = global_step
+                            if log_now:
+                                distances[class_name].update({f"after/{kind}": mean_pairwise_distance(
+                                    [networks[kind][k] for k in indices]) for kind in ("actor", "critic")})
+                    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+                    policy_evolution_seconds += time.perf_counter() - update_start
+                    bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
+                    if bad_agents:
+                        bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
+                        raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
+                                             f"of agent {names[bad_agents[0]]} at env step {global_step}")
+                    if global_step - last_log_step >= args.log_every:
+                        for i, (qf_loss, pg_loss, q_mean) in losses.items():
+                            writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, global_step)
+                            writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, global_step)
+                            writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, global_step)
+                        for class_name, values in distances.items():
+                            for key, value in values.items():
+                                writer.add_scalar(f"sharing/param_distance_{key}/{class_name}", value, global_step)
+                        for class_name in sharing_classes:
+                            writer.add_scalar(f"sharing/interval/{class_name}", interval, global_step)
+                        writer.add_scalar("charts/policy_evolution_seconds", policy_evolution_seconds, global_step)
+                        writer.add_scalar("charts/sharing_seconds", sharing_seconds, global_step)
+                        now = time.perf_counter()
+                        writer.add_scalar("charts/SPS", (global_step - last_log_step) / (now - last_log_time), global_step)
+                        last_log_step, last_log_time = global_step, now
+
+                if terminated or any(truncations.values()):
+                    break
+
+            episode += 1
+            episode_returns.append(episode_return)
+            episode_end_steps.append(global_step)
+            if global_step - last_return_log_step >= args.log_every:
+                # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
+                recent = np.array(episode_returns[-(episode - last_return_log_episode):])
+                writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), global_step)
+                for i, name in enumerate(names):
+                    writer.add_scalar(f"charts/episodic_return/{name}", recent[:, i].mean(), global_step)
+                for class_name, indices in classes.items():
+                    writer.add_scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean(), global_step)
+                last_return_log_step, last_return_log_episode = global_step, episode
+
+            if episode % args.print_every == 0 or episode == args.total_episodes:
+                now = time.perf_counter()
+                per_1000 = (now - print_start) / max(episode - print_episode, 1) * 1000
+                recent = np.array(episode_returns[-args.print_every:])
+                per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in classes.items())
+                print(f"episode {episode}/{args.total_episodes}  step {global_step}  return/agent: {per_class}  "
+                      f"{per_1000:.1f} s/1000 ep  left {format_duration(per_1000 * (args.total_episodes - episode) / 1000)}",
+                      flush=True)
+                print_start, print_episode = now, episode
+            if stop_signal:
+                status = "interrupted"
+                break
+            if args.checkpoint_every and episode % args.checkpoint_every == 0 and episode < args.total_episodes:
+                wall_seconds += time.perf_counter() - segment_start
+                save_checkpoint()
+                segment_start = time.perf_counter()  # checkpoint writing is not training time
+            if episode < args.total_episodes:
+                obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
+    except NonFiniteError as error:
+        wall_seconds += time.perf_counter() - segment_start
+        writer.close()
+        write_returns_csv()
+        write_json(os.path.join(run_dir, "summary.json"), {**summary("failed"), "error": str(error)})
+        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept")
+    wall_seconds += time.perf_counter() - segment_start
+
+    # ---------------------------------------------------------------- end of run
+    result = summary(status)
+    if status == "interrupted" or args.save_model or args.checkpoint_every:
+        path = save_checkpoint()
+        print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status == "interrupted" else ""))
+    if status == "finished" and (args.save_model or args.capture_video):
+        eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
+                                      render_mode="rgb_array" if args.capture_video else None,
+                                      benchmark_data=mpe_utils.task_metrics_supported(args.env))
+        frames = [] if args.capture_video else None
+        result["evaluation"] = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed + 10_000,
+                                        args.env, args.max_cycles, frames)
+        for class_name, value in result["evaluation"]["return_per_class"].items():
+            writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, global_step)
+        if frames:
+            os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
+            mpe_utils.write_gif(frames, os.path.join(run_dir, "videos", f"episode_{episode}.gif"))
+    writer.close()
+    write_returns_csv()
+    write_json(os.path.join(run_dir, "summary.json"), result)
+    print(f"{status}: {episode} episodes, {global_step} steps, {result['seconds_per_1000_episodes']:.1f} s/1000 episodes; "
+          f"final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
+          + f"; summary in {os.path.join(run_dir, 'summary.json')}")
+    env.close()

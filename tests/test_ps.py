@@ -1,0 +1,195 @@
+"""MADDPG-PS: the sharing routine, its schedule, and the invariants the paper implies."""
+
+import os
+
+import numpy as np
+import pytest
+import torch
+
+import maddpg_ps
+from helpers import SHORT, only_run_dir, run, scalar_tags, summary_of
+from test_cli import assert_one_line_error
+
+KINDS = ("actor", "critic", "target_actor", "target_critic")
+
+
+def make_networks(n=4, seed=0):
+    torch.manual_seed(seed)
+    return {
+        "actor": [maddpg_ps.Actor(3, 5, 8) for _ in range(n)],
+        "critic": [maddpg_ps.Critic(6, 10, 8) for _ in range(n)],
+        "target_actor": [maddpg_ps.Actor(3, 5, 8) for _ in range(n)],
+        "target_critic": [maddpg_ps.Critic(6, 10, 8) for _ in range(n)],
+    }
+
+
+def flat(module):
+    return torch.cat([p.detach().flatten() for p in module.parameters()])
+
+
+def snapshot(networks):
+    return {kind: [flat(m) for m in nets] for kind, nets in networks.items()}
+
+
+def test_alpha_one_copies_within_the_class_only():
+    networks = make_networks()
+    before = snapshot(networks)
+    # class {0, 1, 2}, source 1; agent 3 is another class
+    maddpg_ps.share_within_class_(networks, [0, 1, 2], 1, KINDS, 1.0, 0.0, np.random.default_rng(0))
+    after = snapshot(networks)
+    for kind in KINDS:
+        assert torch.equal(after[kind][0], before[kind][1]) and torch.equal(after[kind][2], before[kind][1])
+        assert torch.equal(after[kind][1], before[kind][1])  # the source is unchanged
+        assert torch.equal(after[kind][3], before[kind][3])  # never across classes
+
+
+def test_alpha_zero_changes_nothing():
+    networks = make_networks()
+    before = snapshot(networks)
+    maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], 0, KINDS, 0.0, 0.0, np.random.default_rng(0))
+    after = snapshot(networks)
+    assert all(torch.equal(a, b) for kind in KINDS for a, b in zip(before[kind], after[kind]))
+
+
+def test_soft_sharing_hand_values():
+    networks = make_networks(n=2)
+    before = snapshot(networks)
+    maddpg_ps.share_within_class_(networks, [0, 1], 0, KINDS, 0.95, 0.0, np.random.default_rng(0))
+    expected = 0.95 * before["critic"][0] + 0.05 * before["critic"][1]
+    assert torch.allclose(flat(networks["critic"][1]), expected, atol=1e-7)
+
+
+def test_share_nets_actor_leaves_the_critics_alone():
+    networks = make_networks()
+    before = snapshot(networks)
+    maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], 2, ("actor",), 1.0, 0.0, np.random.default_rng(0))
+    after = snapshot(networks)
+    assert all(torch.equal(after["actor"][k], before["actor"][2]) for k in range(4))
+    for kind in ("critic", "target_actor", "target_critic"):
+        assert all(torch.equal(a, b) for a, b in zip(before[kind], after[kind]))
+
+
+def test_share_noise_is_added_to_what_each_agent_receives():
+    networks = make_networks(n=3)
+    before = snapshot(networks)
+    maddpg_ps.share_within_class_(networks, [0, 1, 2], 0, ("critic",), 1.0, 0.1, np.random.default_rng(0))
+    after = snapshot(networks)
+    received = [after["critic"][k] - before["critic"][0] for k in (1, 2)]
+    assert torch.equal(after["critic"][0], before["critic"][0])
+    for noise in received:
+        assert noise.std().item() == pytest.approx(0.1, rel=0.15) and abs(noise.mean().item()) < 0.02
+    assert not torch.equal(received[0], received[1])  # each receiver its own noise
+
+
+def test_share_interval_schedule():
+    assert maddpg_ps.share_interval(0.7, 100, 1000, "constant", 1.0) == 100
+    assert maddpg_ps.share_interval(0.0, 100, 1000, "linear", 1.0) == 100
+    assert maddpg_ps.share_interval(0.5, 100, 1000, "linear", 1.0) == 550
+    assert maddpg_ps.share_interval(1.0, 100, 1000, "linear", 1.0) == 1000
+    assert maddpg_ps.share_interval(0.25, 100, 1000, "linear", 0.5) == 550
+    assert maddpg_ps.share_interval(0.9, 100, 1000, "linear", 0.5) == 1000
+    assert maddpg_ps.share_interval(0.5, 1000, 100, "linear", 1.0) == 550  # the other reading: shrinking
+
+
+def test_mean_pairwise_distance():
+    a, b, c = torch.nn.Linear(1, 1), torch.nn.Linear(1, 1), torch.nn.Linear(1, 1)
+    with torch.no_grad():
+        for module, (w, bias) in zip((a, b, c), ((0.0, 0.0), (3.0, 4.0), (0.0, 0.0))):
+            module.weight.fill_(w), module.bias.fill_(bias)
+    assert maddpg_ps.mean_pairwise_distance([a, b, c]) == pytest.approx((5 + 0 + 5) / 3)
+
+
+def test_resolve_ps_classes():
+    classes = {"adversary": [0, 1, 2], "agent": [3]}
+    assert maddpg_ps.resolve_ps_classes(None, classes, "simple_tag") == ["adversary", "agent"]
+    assert maddpg_ps.resolve_ps_classes(["none"], classes, "simple_tag") == []
+    assert maddpg_ps.resolve_ps_classes(["adversary"], classes, "simple_tag") == ["adversary"]
+    with pytest.raises(maddpg_ps.ConfigError, match="--ps-classes good is not a class of simple_tag; its classes are: adversary, agent"):
+        maddpg_ps.resolve_ps_classes(["good"], classes, "simple_tag")
+
+
+def final(run_dir):
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    return summary_of(run_dir)["final_return_per_agent"], checkpoint
+
+
+def assert_same_networks(a, b):
+    for kind in KINDS:
+        for x, y in zip(a[kind], b[kind]):
+            assert all(torch.equal(x[k], y[k]) for k in x), kind
+
+
+@pytest.mark.parametrize("env_args", [
+    ["--env", "simple_push"],  # every class has a single agent
+    ["--env", "simple_spread", "--ps-classes", "none"],  # no class shares
+])
+def test_equals_maddpg_when_nothing_is_shared(env_args, tmp_path):
+    common = [*SHORT, "--save-model", "--seed", "2"]
+    maddpg = run("maddpg.py", *[a for a in env_args if a not in ("--ps-classes", "none")], *common, output_dir=tmp_path / "m")
+    ps = run("maddpg_ps.py", *env_args, *common, output_dir=tmp_path / "p")
+    assert maddpg.returncode == 0 and ps.returncode == 0, ps.stderr
+    returns_m, checkpoint_m = final(only_run_dir(tmp_path / "m"))
+    returns_p, checkpoint_p = final(only_run_dir(tmp_path / "p"))
+    assert returns_m == returns_p
+    assert_same_networks(checkpoint_m, checkpoint_p)
+
+
+def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
+    # one policy evolution (at step 200), alpha 0 so that sharing changes nothing
+    one = ["--total-episodes", "8", "--batch-size", "64", "--train-every", "200", "--alpha", "0", "--save-model",
+           "--share-schedule", "constant"]
+    assert run("maddpg_ps.py", *one, "--learning-starts", "200", output_dir=tmp_path / "one").returncode == 0
+    assert run("maddpg_ps.py", *one, "--learning-starts", "100000", output_dir=tmp_path / "none").returncode == 0
+    _, trained = final(only_run_dir(tmp_path / "one"))
+    _, initial = final(only_run_dir(tmp_path / "none"))
+    for kind in KINDS:
+        changed = [not all(torch.equal(a[k], b[k]) for k in a) for a, b in zip(trained[kind], initial[kind])]
+        assert sum(changed) == 1, (kind, changed)
+
+
+def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
+    result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
+                 "--ps-classes", "adversary", "--save-model", output_dir=tmp_path / "all")
+    assert result.returncode == 0, result.stderr
+    _, checkpoint = final(only_run_dir(tmp_path / "all"))
+    for kind in KINDS:
+        adversaries = checkpoint[kind][:3]
+        assert all(torch.equal(adversaries[0][k], other[k]) for other in adversaries[1:] for k in other), kind
+    result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
+                 "--share-nets", "actor", "--save-model", output_dir=tmp_path / "actor")
+    assert result.returncode == 0, result.stderr
+    _, checkpoint = final(only_run_dir(tmp_path / "actor"))
+    actors, critics = checkpoint["actor"][:3], checkpoint["critic"][:3]
+    assert all(torch.equal(actors[0][k], other[k]) for other in actors[1:] for k in other)
+    assert not all(torch.equal(critics[0][k], critics[1][k]) for k in critics[0])
+
+
+def test_main_command_runs_and_reports_sharing(tmp_path):
+    result = run("maddpg_ps.py", "--env", "simple_spread", "--n-agents", "4", "--share-every", "100", "--alpha", "0.95",
+                 *SHORT, output_dir=tmp_path)
+    assert result.returncode == 0, result.stderr
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert summary["algorithm"] == "maddpg_ps" and summary["sharing"]["ps_classes"] == ["agent"]
+    assert summary["sharing"]["alpha"] == 0.95 and summary["sharing"]["share_every"] == 100
+    assert 0 < summary["sharing_seconds"] < summary["policy_evolution_seconds"]
+    tags = scalar_tags(run_dir)
+    for tag in ["sharing/param_distance_before/actor/agent", "sharing/param_distance_after/critic/agent",
+                "sharing/interval/agent", "charts/sharing_seconds", "charts/policy_evolution_seconds"]:
+        assert tag in tags
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--env", "simple_tag", "--ps-classes", "good"], "--ps-classes good is not a class of simple_tag; its classes are: adversary, agent"),
+    (["--alpha", "1.5"], "--alpha must be in [0, 1], got 1.5"),
+    (["--share-every", "0"], "--share-every must be >= 1"),
+    (["--share-every-end", "0"], "--share-every-end must be >= 1"),
+    (["--share-schedule", "constant", "--share-every-end", "500"], "--share-every-end does not apply to --share-schedule constant"),
+    (["--share-schedule-fraction", "0"], "--share-schedule-fraction must be in (0, 1]"),
+    (["--share-noise", "-0.1"], "--share-noise must be >= 0"),
+    (["--share-nets", "actor", "actor"], "--share-nets takes distinct names"),
+])
+def test_sharing_bad_input(args, message, tmp_path):
+    out = tmp_path / "runs"
+    assert_one_line_error(run("maddpg_ps.py", *args, output_dir=out), message)
+    assert not out.exists()
