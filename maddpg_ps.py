@@ -581,7 +581,8 @@ def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[i
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
              env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
-    """Noise-free episodes: each agent plays softmax(logits) per action part (no Gumbel noise).
+    """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
+    softmax(logits) per action part, without Gumbel noise.
     env must be built with benchmark_data=True where the scenario has task metrics."""
     names = [spec.name for spec in specs]
     classes = mpe_utils.agent_classes(specs)
@@ -735,6 +736,8 @@ if __name__ == "__main__":
 
     # ---------------------------------------------------------------- run directory (only now: input is valid)
     buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
+    # DEVIATION D4: numpy generators instead of TF's and Python's `random`; the same draws in law
+    # (uniform noise for the Gumbel samples; minibatch indices uniform with replacement)
     action_rng = np.random.default_rng([args.seed, 0])  # exploration noise [L2]
     minibatch_rng = np.random.default_rng([args.seed, 1])  # minibatch indices [L10]
     # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the rest
@@ -882,6 +885,8 @@ if __name__ == "__main__":
                     dict(zip(names, np.split(joint_action, action_splits))))
                 next_obs = np.concatenate([next_obs_dict[name] for name in names])
                 rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+                # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
+                # done was always False); no scenario here terminates, so this changes nothing
                 terminated = any(terminations.values())
                 # [L7] [Alg1 L6] the time limit (truncation) is not stored: it bootstraps
                 buffer.add(obs, joint_action, rewards, next_obs, terminated)

@@ -97,7 +97,12 @@ def make_env(
     render_mode: str | None = None,
     benchmark_data: bool = False,
 ) -> Any:
-    """An mpe2 parallel env with continuous (soft) actions and `max_cycles`-step episodes."""
+    """An mpe2 parallel env with continuous (soft) actions and `max_cycles`-step episodes.
+
+    DEVIATION D2: mpe2's v3 scenarios, not openai/multiagent-particle-envs: the same soft action
+    vector goes to the env, but mpe2 integrates positions with the old velocity, gives
+    simple_spread agents a half-local reward, flips the sign of simple_world_comm's food term, and
+    maps a soft move vector to a mirrored force (learning is indifferent to the mirror)."""
     kwargs = scenario_kwargs(env_id, counts or {})
     module = importlib.import_module(f"mpe2.{SCENARIOS[env_id][0]}")
     extra: dict[str, Any] = {"benchmark_data": True} if benchmark_data else {}

@@ -1,10 +1,14 @@
 """Running the scripts as a user would, in a subprocess."""
 
+import contextlib
 import glob
+import io
 import json
 import os
+import runpy
 import subprocess
 import sys
+from types import SimpleNamespace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ["maddpg.py", "maddpg_ps.py"]
@@ -40,3 +44,20 @@ def scalar_tags(run_dir: str) -> set[str]:
         accumulator.Reload()
         tags |= set(accumulator.Tags()["scalars"])
     return tags
+
+
+def run_in_process(script: str, *args: str, output_dir: str | None = None) -> SimpleNamespace:
+    """The script's __main__ in this process, for inputs that must stop before training: the same
+    code path as `run`, without paying torch's import for each of dozens of bad inputs."""
+    argv = [script, *args] + (["--output-dir", str(output_dir)] if output_dir is not None else [])
+    stdout, stderr = io.StringIO(), io.StringIO()
+    saved_argv, code = sys.argv, 0
+    sys.argv = argv
+    try:
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            runpy.run_path(os.path.join(ROOT, script), run_name="__main__")
+    except SystemExit as exit_:
+        code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
+    finally:
+        sys.argv = saved_argv
+    return SimpleNamespace(returncode=code, stdout=stdout.getvalue(), stderr=stderr.getvalue())

@@ -7,7 +7,7 @@ import os
 import pytest
 import torch
 
-from helpers import SCRIPTS, SHORT, only_run_dir, run, scalar_tags, summary_of
+from helpers import SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 
 SUMMARY_KEYS = {"args", "episodes", "env_steps", "wall_seconds", "seconds_per_1000_episodes",
                 "policy_evolution_seconds", "final_return_per_agent", "final_return_per_class", "status"}
@@ -135,7 +135,7 @@ def test_bad_input_is_one_line_and_leaves_nothing(script, args, message, tmp_pat
     if args == ["--cuda"] and torch.cuda.is_available():
         pytest.skip("this machine has CUDA")
     out = tmp_path / "runs"
-    assert_one_line_error(run(script, *args, output_dir=out), message)
+    assert_one_line_error(run_in_process(script, *args, output_dir=out), message)
     assert not out.exists()
 
 
@@ -143,7 +143,7 @@ def test_bad_input_is_one_line_and_leaves_nothing(script, args, message, tmp_pat
 def test_unwritable_output_dir(script, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    assert_one_line_error(run(script, *SHORT, output_dir=blocker / "runs"), "cannot create the run directory")
+    assert_one_line_error(run_in_process(script, *SHORT, output_dir=blocker / "runs"), "cannot create the run directory")
 
 
 def test_bad_checkpoints(trained, tmp_path):
@@ -151,18 +151,18 @@ def test_bad_checkpoints(trained, tmp_path):
     checkpoint = os.path.join(run_dir, "checkpoint.pt")
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(open(checkpoint, "rb").read()[:5000])
-    assert_one_line_error(run(script, "--evaluate", str(truncated)), "is not a readable checkpoint")
+    assert_one_line_error(run_in_process(script, "--evaluate", str(truncated)), "is not a readable checkpoint")
     text = tmp_path / "notes.pt"
     text.write_text("hello")
-    assert_one_line_error(run(script, "--evaluate", str(text)), "is not a readable checkpoint")
+    assert_one_line_error(run_in_process(script, "--evaluate", str(text)), "is not a readable checkpoint")
     tensor = tmp_path / "tensor.pt"
     torch.save(torch.zeros(3), tensor)
-    assert_one_line_error(run(script, "--evaluate", str(tensor)), "is not a checkpoint of maddpg.py or maddpg_ps.py")
-    assert_one_line_error(run(script, "--evaluate", checkpoint, "--n-agents", "4"),
+    assert_one_line_error(run_in_process(script, "--evaluate", str(tensor)), "is not a checkpoint of maddpg.py or maddpg_ps.py")
+    assert_one_line_error(run_in_process(script, "--evaluate", checkpoint, "--n-agents", "4"),
                           "is for simple_spread with max_cycles 25 and agents agent_0 (obs 18)")
-    assert_one_line_error(run(script, "--evaluate", checkpoint, "--env", "simple_tag"), "not the requested simple_tag")
-    assert_one_line_error(run(script, "--resume", checkpoint, "--gamma", "0.9"),
+    assert_one_line_error(run_in_process(script, "--evaluate", checkpoint, "--env", "simple_tag"), "not the requested simple_tag")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, "--gamma", "0.9"),
                           "--gamma 0.9 differs from the checkpoint's 0.95; a resumed run keeps its configuration")
-    assert_one_line_error(run(script, "--resume", checkpoint), "has already run 24 episodes")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint), "has already run 24 episodes")
     other = "maddpg_ps.py" if script == "maddpg.py" else "maddpg.py"
-    assert_one_line_error(run(other, "--resume", checkpoint, "--total-episodes", "30"), f"resume it with {script}")
+    assert_one_line_error(run_in_process(other, "--resume", checkpoint, "--total-episodes", "30"), f"resume it with {script}")

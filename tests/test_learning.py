@@ -9,9 +9,11 @@ import pytest
 import mpe_utils
 from helpers import SCRIPTS, only_run_dir, run, summary_of
 
-EVAL_EPISODES = 60
+EVAL_EPISODES = 100
 # Faster than the defaults so that the test takes ~40 s: updates every 25 steps on 256 samples.
-BUDGET = ["--env", "simple_spread", "--total-episodes", "1000", "--learning-starts", "2000", "--batch-size", "256",
+# MADDPG-PS updates one agent of the three per policy evolution, so it gets 1500 episodes.
+EPISODES = {"maddpg.py": "1000", "maddpg_ps.py": "1500"}
+BUDGET = ["--env", "simple_spread", "--learning-starts", "2000", "--batch-size", "256",
           "--train-every", "25", "--print-every", "250", "--save-model", "--eval-episodes", str(EVAL_EPISODES)]
 
 
@@ -34,7 +36,7 @@ def random_policy_returns(seed: int) -> np.ndarray:
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_trained_policy_beats_random(script, tmp_path):
     extra = ["--share-every", "100", "--alpha", "0.95"] if script == "maddpg_ps.py" else []
-    result = run(script, *BUDGET, *extra, output_dir=tmp_path, timeout=400)
+    result = run(script, *BUDGET, "--total-episodes", EPISODES[script], *extra, output_dir=tmp_path, timeout=400)
     assert result.returncode == 0, result.stderr
     evaluation = summary_of(only_run_dir(tmp_path))["evaluation"]
     trained = np.array(evaluation["return_per_episode"])

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import maddpg_ps
-from helpers import SHORT, only_run_dir, run, scalar_tags, summary_of
+from helpers import SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 from test_cli import assert_one_line_error
 
 KINDS = ("actor", "critic", "target_actor", "target_critic")
@@ -191,5 +191,5 @@ def test_main_command_runs_and_reports_sharing(tmp_path):
 ])
 def test_sharing_bad_input(args, message, tmp_path):
     out = tmp_path / "runs"
-    assert_one_line_error(run("maddpg_ps.py", *args, output_dir=out), message)
+    assert_one_line_error(run_in_process("maddpg_ps.py", *args, output_dir=out), message)
     assert not out.exists()

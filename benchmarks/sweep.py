@@ -1,0 +1,246 @@
+"""Run the paper's experiments as a resumable matrix of (script, scenario, configuration, seed).
+
+    python benchmarks/sweep.py run --experiments fig4_spread fig4_tag --seeds 1 2 3 4 5
+    python benchmarks/sweep.py run --all              # the whole matrix (hours: see README)
+    python benchmarks/sweep.py list --all             # what would run, and what is done
+    python benchmarks/sweep.py collect                # tidy CSVs from every finished run
+
+Each run is a subprocess of maddpg.py or maddpg_ps.py with one torch thread, `--jobs` at a time
+(default: one per core). A run whose summary.json says "finished" is skipped; one that was
+stopped (Ctrl-C on the sweep, a closed laptop) left a checkpoint every `--checkpoint-every`
+episodes and continues from it with --resume. Runs live in benchmarks/sweeps/runs/<run id>/.
+
+`collect` writes benchmarks/results/:
+  runs.csv     one row per run: its configuration, timings and final return per class
+  curves.csv   mean episode return per class over blocks of `--block` episodes, per run
+  scalars.csv  the TensorBoard scalars of every run (run, tag, step, value)
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWEEP_DIR = os.path.join(ROOT, "benchmarks", "sweeps", "runs")
+RESULTS_DIR = os.path.join(ROOT, "benchmarks", "results")
+PS_DEFAULT = ["--share-every", "100", "--alpha", "0.95"]
+
+
+@dataclass(frozen=True)
+class Run:
+    experiment: str
+    script: str  # maddpg.py or maddpg_ps.py
+    env_args: tuple[str, ...]
+    extra: tuple[str, ...]
+    seed: int
+    episodes: int
+    label: str  # the curve this run belongs to, e.g. "MADDPG-PS alpha=0.5"
+    tags: dict = field(default_factory=dict, hash=False, compare=False)
+
+    @property
+    def run_id(self) -> str:
+        algo = "ps" if self.script == "maddpg_ps.py" else "maddpg"
+        parts = [self.experiment, algo, *[a.lstrip("-").replace("-", "") for a in self.env_args + self.extra],
+                 f"ep{self.episodes}", f"s{self.seed}"]
+        return "_".join(parts).replace("/", "-")
+
+    @property
+    def run_dir(self) -> str:
+        return os.path.join(SWEEP_DIR, self.run_id)
+
+
+def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
+    """The matrix. `scale` multiplies every episode budget (1.0: the budgets in the README)."""
+    def n(episodes: int) -> int:
+        return max(int(episodes * scale), 1)
+
+    matrix: dict[str, list[Run]] = {}
+
+    def pair(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
+        runs = matrix.setdefault(name, [])
+        for seed in seeds:
+            runs.append(Run(name, "maddpg.py", tuple(env_args), (), seed, n(episodes), "MADDPG", tags))
+            runs.append(Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes), "MADDPG-PS", tags))
+
+    # Fig. 4 and 5: the three scenarios, the paper's sharing classes
+    pair("fig4_spread", ["--env", "simple_spread", "--n-agents", "3"], PS_DEFAULT, 10000, {"n_agents": 3})
+    pair("fig4_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
+         PS_DEFAULT + ["--ps-classes", "adversary"], 10000, {"n_agents": 4})
+    pair("fig4_worldcomm", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
+         PS_DEFAULT + ["--ps-classes", "agent"], 5000, {"n_agents": 6})
+    # Figs. 6 and 7: cooperative navigation with N = 2, 4, 5 (N = 3 is fig4_spread)
+    for agents in (2, 4, 5):
+        pair(f"fig67_spread_n{agents}", ["--env", "simple_spread", "--n-agents", str(agents)], PS_DEFAULT, 10000,
+             {"n_agents": agents})
+    # Beyond the paper: time for N up to 10, one seed, a short budget (time per 1000 episodes only)
+    for agents in (2, 3, 4, 5, 6, 8, 10):
+        runs = matrix.setdefault("time_n", [])
+        env_args = ("--env", "simple_spread", "--n-agents", str(agents))
+        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
+            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1500),
+                            label, {"n_agents": agents}))
+    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return)
+    ablation = [("--share-every", "1000"), ("--alpha", "0.5"), ("--alpha", "1.0"), ("--share-nets", "actor"),
+                ("--share-nets", "target_actor", "target_critic"), ("--share-noise", "0.01"),
+                ("--share-schedule", "constant")]
+    for flags in ablation:
+        runs = matrix.setdefault("ablation", [])
+        for seed in seeds[:3]:
+            extra = tuple(a for a in PS_DEFAULT if a not in flags[:1]) if flags[0] in PS_DEFAULT else tuple(PS_DEFAULT)
+            if flags[0] in ("--share-every", "--alpha"):
+                extra = tuple(x for k, v in zip(PS_DEFAULT[::2], PS_DEFAULT[1::2]) if k != flags[0] for x in (k, v))
+            runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), extra + flags,
+                            seed, n(10000), "MADDPG-PS " + " ".join(flags), {"n_agents": 3}))
+    return matrix
+
+
+def status(run: Run) -> str:
+    path = os.path.join(run.run_dir, "summary.json")
+    if os.path.exists(path):
+        with open(path) as f:
+            summary = json.load(f)
+        if summary.get("status") == "finished" and summary["episodes"] >= run.episodes:
+            return "finished"
+        if summary.get("status") == "failed":
+            return "failed"
+    return "resumable" if os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")) else "new"
+
+
+def command_of(run: Run, checkpoint_every: int) -> list[str]:
+    checkpoint = os.path.join(run.run_dir, "checkpoint.pt")
+    if os.path.exists(checkpoint) and status(run) != "finished":
+        return [sys.executable, os.path.join(ROOT, run.script), "--resume", checkpoint,
+                "--total-episodes", str(run.episodes)]
+    return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, "--seed", str(run.seed),
+            "--total-episodes", str(run.episodes), "--torch-threads", "1", "--checkpoint-every", str(checkpoint_every),
+            "--save-model", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,
+            "--exp-name", run.run_id]
+
+
+def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
+    """One run in a subprocess; its run directory is renamed to the run id (stable across resumes)."""
+    start = time.time()
+    before = set(glob.glob(os.path.join(SWEEP_DIR, "*")))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    os.makedirs(SWEEP_DIR, exist_ok=True)
+    log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
+    with open(log_path, "a") as log:
+        code = subprocess.call(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+    if not os.path.isdir(run.run_dir):  # a new run: maddpg.py named its folder {env}__{exp}__{seed}__{time}
+        (created,) = [d for d in set(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*"))) - before]
+        os.rename(created, run.run_dir)
+    return run, code, time.time() - start
+
+
+def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
+    todo = [r for r in selected if status(r) != "finished"]
+    print(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, {args.jobs} at a time",
+          flush=True)
+    done, start = 0, time.time()
+    # A run's folder is only found after it ends (its name has a time stamp): keep new runs apart
+    # by running them in a pool of threads that each wait for one subprocess.
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [pool.submit(execute, r, args.checkpoint_every) for r in todo]
+        for future in as_completed(futures):
+            run, code, seconds = future.result()
+            done += 1
+            elapsed = time.time() - start
+            left = elapsed / done * (len(todo) - done)
+            print(f"[{done}/{len(todo)}] {run.run_id}: {'ok' if code == 0 else f'exit {code}'} in {seconds / 60:.1f} min; "
+                  f"about {left / 60:.0f} min left", flush=True)
+
+
+def read_returns(run_dir: str) -> tuple[list[str], list[list[float]]]:
+    with open(os.path.join(run_dir, "returns.csv")) as f:
+        rows = list(csv.reader(f))
+    return rows[0][2:], [[float(x) for x in row[2:]] for row in rows[1:]]
+
+
+def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    os.makedirs(RESULTS_DIR, exist_ok=True)
+    run_rows, curve_rows, scalar_rows = [], [], []
+    for run in selected:
+        if status(run) != "finished":
+            continue
+        with open(os.path.join(run.run_dir, "summary.json")) as f:
+            summary = json.load(f)
+        classes = summary["agent_classes"]
+        base = {"experiment": run.experiment, "label": run.label, "script": run.script, "run_id": run.run_id,
+                "env": summary["args"]["env"], "n_agents": sum(len(v) for v in classes.values()), "seed": run.seed}
+        row = {**base, "episodes": summary["episodes"], "wall_seconds": summary["wall_seconds"],
+               "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
+               "policy_evolution_seconds": summary["policy_evolution_seconds"],
+               "sharing_seconds": summary.get("sharing_seconds", 0.0)}
+        for class_name, value in summary["final_return_per_class"].items():
+            row[f"final_return_{class_name}"] = value
+        for class_name, value in summary.get("evaluation", {}).get("return_per_class", {}).items():
+            row[f"eval_return_{class_name}"] = value
+        for key, value in summary.get("evaluation", {}).get("task_metrics", {}).items():
+            row[f"eval_{key}"] = value
+        run_rows.append(row)
+        names, returns = read_returns(run.run_dir)
+        for start in range(0, len(returns), args.block):
+            block = returns[start:start + args.block]
+            for class_name, indices in classes.items():
+                value = sum(sum(r[i] for i in indices) / len(indices) for r in block) / len(block)
+                curve_rows.append({**base, "class": class_name, "episode": start + len(block), "return": value})
+        if args.scalars:
+            for events in sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*"))):
+                accumulator = EventAccumulator(events, size_guidance={"scalars": 0})
+                accumulator.Reload()
+                for tag in accumulator.Tags()["scalars"]:
+                    for event in accumulator.Scalars(tag):
+                        scalar_rows.append({"run_id": run.run_id, "tag": tag, "step": event.step, "value": event.value})
+    for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv", scalar_rows)):
+        if not rows:
+            continue
+        fields = list(dict.fromkeys(k for row in rows for k in row))
+        with open(os.path.join(RESULTS_DIR, name), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(rows)
+        print(f"wrote {os.path.join(RESULTS_DIR, name)}: {len(rows)} rows")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("action", choices=["run", "list", "collect"])
+    parser.add_argument("--experiments", nargs="*", default=[], help="experiment names (see list --all)")
+    parser.add_argument("--all", action="store_true", help="every experiment")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    parser.add_argument("--scale", type=float, default=1.0, help="multiplies every episode budget")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs (default: one per core)")
+    parser.add_argument("--checkpoint-every", type=int, default=500, help="episodes between a run's checkpoints")
+    parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
+    parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
+    args = parser.parse_args()
+    matrix = experiments(args.seeds, args.scale)
+    names = list(matrix) if args.all or (args.action == "collect" and not args.experiments) else args.experiments
+    unknown = [name for name in names if name not in matrix]
+    if unknown or not names:
+        parser.error(f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else ""))
+    if args.jobs < 1:
+        parser.error("--jobs must be >= 1")
+    selected = [run for name in names for run in matrix[name]]
+    if args.action == "list":
+        for run in selected:
+            print(f"{status(run):10s} {run.run_id}")
+    elif args.action == "run":
+        cmd_run(args, selected)
+    else:
+        cmd_collect(args, selected)
+
+
+if __name__ == "__main__":
+    main()
