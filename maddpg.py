@@ -141,7 +141,7 @@ RESUME_OVERRIDABLE = {
     "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
     "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes",
 }
-# Flags that only make sense in evaluation mode, and flags that make no sense there.
+# Flags that make no sense with --evaluate.
 TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track"}
 
 
@@ -542,6 +542,8 @@ if __name__ == "__main__":
             if args.total_episodes <= checkpoint["episode"]:
                 raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
                                   f"pass --total-episodes above that to continue")
+        if args.evaluate:
+            args.hidden_dim = checkpoint["args"]["hidden_dim"]  # the architecture is the checkpoint's
     except ConfigError as error:
         fail(str(error))
 

@@ -189,7 +189,7 @@ RESUME_OVERRIDABLE = {
     "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes",
 }
 SHARE_NETS = ("actor", "critic", "target_actor", "target_critic")
-# Flags that only make sense in evaluation mode, and flags that make no sense there.
+# Flags that make no sense with --evaluate.
 TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track"}
 
 
@@ -375,15 +375,17 @@ def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int]
     (I2). With noise_std > 0 each k receives theta_i + N(0, noise_std^2) (the paper's future work).
     Optimizer states are left as they are (I6)."""
     for kind in share_nets:
-        sent = list(networks[kind][source].parameters())
+        received, sent = [], []
         for k in indices:
-            if k == source:
-                continue
-            for param, source_param in zip(networks[kind][k].parameters(), sent):
-                if noise_std > 0:
-                    noise = rng.standard_normal(source_param.shape, dtype=np.float32) * noise_std
-                    source_param = source_param + torch.from_numpy(noise).to(source_param.device)
-                param.lerp_(source_param, alpha)  # lerp at weight 1 is an exact copy, at 0 no change
+            if k != source:
+                received += list(networks[kind][k].parameters())
+                sent += list(networks[kind][source].parameters())
+        if noise_std > 0:
+            sent = [param + torch.from_numpy(rng.standard_normal(param.shape, dtype=np.float32) * noise_std).to(param.device)
+                    for param in sent]
+        # received <- received + alpha * (sent - received), all tensors in one call; lerp at
+        # weight 1 is an exact copy and at 0 no change
+        torch._foreach_lerp_(received, sent, alpha)
 
 
 @torch.no_grad()
@@ -650,6 +652,8 @@ if __name__ == "__main__":
             if args.total_episodes <= checkpoint["episode"]:
                 raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
                                   f"pass --total-episodes above that to continue")
+        if args.evaluate:
+            args.hidden_dim = checkpoint["args"]["hidden_dim"]  # the architecture is the checkpoint's
     except ConfigError as error:
         fail(str(error))
 
@@ -901,6 +905,7 @@ if __name__ == "__main__":
                                               args.share_schedule, args.share_schedule_fraction)
                     log_now = global_step - last_log_step >= args.log_every
                     distances: dict[str, dict[str, float]] = {}
+                    diagnostic_seconds = 0.0  # the logged distances are not part of the method's time
                     for class_name, indices in classes.items():  # [Alg1 L7]
                         sharing = class_name in sharing_classes
                         # [Alg1 L8] one agent of a sharing class; every agent of the others, as in MADDPG
@@ -915,18 +920,22 @@ if __name__ == "__main__":
                         due = class_name not in last_share_step or global_step - last_share_step[class_name] >= interval
                         if sharing and len(indices) > 1 and due:
                             if log_now:
+                                diagnostic_start = time.perf_counter()
                                 distances[class_name] = {f"before/{kind}": mean_pairwise_distance(
                                     [networks[kind][k] for k in indices]) for kind in ("actor", "critic")}
+                                diagnostic_seconds += time.perf_counter() - diagnostic_start
                             share_start = time.perf_counter()
                             share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha,
                                                 args.share_noise, share_rng)  # [Alg1 L13]-[Alg1 L15]
                             sharing_seconds += time.perf_counter() - share_start
                             last_share_step[class_name] = global_step
                             if log_now:
+                                diagnostic_start = time.perf_counter()
                                 distances[class_name].update({f"after/{kind}": mean_pairwise_distance(
                                     [networks[kind][k] for k in indices]) for kind in ("actor", "critic")})
+                                diagnostic_seconds += time.perf_counter() - diagnostic_start
                     acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
-                    policy_evolution_seconds += time.perf_counter() - update_start
+                    policy_evolution_seconds += time.perf_counter() - update_start - diagnostic_seconds
                     bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
                     if bad_agents:
                         bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
