@@ -422,19 +422,24 @@ def act_numpy(weights: list[tuple[np.ndarray, np.ndarray]], obs: np.ndarray, act
     logits = hidden[:, 0, :]
     if rng is not None:
         logits = logits - np.log(-np.log(rng.random(logits.shape, dtype=np.float32)))
-    parts = np.split(logits, np.cumsum(action_parts)[:-1], axis=1)
-    exps = [np.exp(part - part.max(axis=1, keepdims=True)) for part in parts]
-    return np.concatenate([exp / exp.sum(axis=1, keepdims=True) for exp in exps], axis=1)
+    actions = np.exp(logits - logits.max(axis=1, keepdims=True))  # softmax of a single part
+    if len(action_parts) == 1:
+        return actions / actions.sum(axis=1, keepdims=True)
+    start = 0
+    for size in action_parts:  # one softmax per part
+        part = np.exp(logits[:, start:start + size] - logits[:, start:start + size].max(axis=1, keepdims=True))
+        actions[:, start:start + size] = part / part.sum(axis=1, keepdims=True)
+        start += size
+    return actions
 
 
 def act_joint(class_weights: list[list[tuple[np.ndarray, np.ndarray]]], joint_obs: np.ndarray,
               class_layouts: list[tuple[slice, int, tuple[int, ...]]], rng: Optional[np.random.Generator]) -> np.ndarray:
     """[L5] Every agent's action, concatenated in agent order (mpe2 lists a class's agents together).
     class_layouts: per class, the slice of the joint observation, the agent count, the action parts."""
-    return np.concatenate([
-        act_numpy(weights, joint_obs[span].reshape(count, -1), parts, rng).reshape(-1)
-        for weights, (span, count, parts) in zip(class_weights, class_layouts)
-    ])
+    actions = [act_numpy(weights, joint_obs[span].reshape(count, -1), parts, rng).reshape(-1)
+               for weights, (span, count, parts) in zip(class_weights, class_layouts)]
+    return actions[0] if len(actions) == 1 else np.concatenate(actions)
 
 
 # ---------------------------------------------------------------------------- replay buffer
@@ -590,7 +595,8 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
     classes = mpe_utils.agent_classes(specs)
     layouts = class_layouts_of(specs, classes)
     weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
-    action_splits = np.cumsum([spec.action_dim for spec in specs])[:-1]
+    offsets = np.cumsum([0] + [spec.action_dim for spec in specs])
+    action_slices = [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(specs))]
     returns = np.zeros((episodes, len(specs)))
     metrics = []
     for episode in range(episodes):
@@ -600,7 +606,8 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
             if frames is not None and episode == 0:
                 frames.append(env.render())
             joint_action = act_joint(weights, np.concatenate([obs[name] for name in names]), layouts, None)
-            obs, rewards, terminations, truncations, infos = env.step(dict(zip(names, np.split(joint_action, action_splits))))
+            obs, rewards, terminations, truncations, infos = env.step(
+                {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
             returns[episode] += [rewards[name] for name in names]
             for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
                 episode_metrics[key] = episode_metrics.get(key, 0.0) + value
@@ -865,7 +872,6 @@ if __name__ == "__main__":
           + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run_dir}",
           flush=True)
     class_layouts = class_layouts_of(specs, classes)
-    action_splits = action_offsets[1:-1]
     acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
     obs_dict, _ = env.reset(seed=args.seed)  # [L3]
     if args.resume:
@@ -886,7 +892,7 @@ if __name__ == "__main__":
                 joint_action = act_joint(acting_weights, obs, class_layouts, action_rng)
                 # [L6] [Alg1 L5]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    dict(zip(names, np.split(joint_action, action_splits))))
+                    {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
                 next_obs = np.concatenate([next_obs_dict[name] for name in names])
                 rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's

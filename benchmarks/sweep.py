@@ -30,8 +30,9 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SWEEP_DIR = os.path.join(ROOT, "benchmarks", "sweeps", "runs")
-RESULTS_DIR = os.path.join(ROOT, "benchmarks", "results")
+# SWEEP_ROOT moves both folders (the tests use it)
+SWEEP_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "sweeps", "runs")
+RESULTS_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "results")
 PS_DEFAULT = ["--share-every", "100", "--alpha", "0.95"]
 
 
@@ -88,22 +89,37 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
             runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1500),
                             label, {"n_agents": agents}))
-    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return)
-    ablation = [("--share-every", "1000"), ("--alpha", "0.5"), ("--alpha", "1.0"), ("--share-nets", "actor"),
-                ("--share-nets", "target_actor", "target_critic"), ("--share-noise", "0.01"),
-                ("--share-schedule", "constant")]
+    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return);
+    # the reference point is fig4_spread's MADDPG-PS (--share-every 100 --alpha 0.95, all nets)
+    ablation = [
+        ["--share-every", "1000", "--alpha", "0.95"],
+        ["--share-every", "100", "--alpha", "0.5"],
+        ["--share-every", "100", "--alpha", "1.0"],
+        [*PS_DEFAULT, "--share-nets", "actor"],
+        [*PS_DEFAULT, "--share-nets", "target_actor", "target_critic"],
+        [*PS_DEFAULT, "--share-noise", "0.01"],
+        [*PS_DEFAULT, "--share-schedule", "constant"],
+    ]
     for flags in ablation:
         runs = matrix.setdefault("ablation", [])
+        label = "MADDPG-PS " + " ".join(f for f in flags if f not in PS_DEFAULT or flags[:4] != PS_DEFAULT)
         for seed in seeds[:3]:
-            extra = tuple(a for a in PS_DEFAULT if a not in flags[:1]) if flags[0] in PS_DEFAULT else tuple(PS_DEFAULT)
-            if flags[0] in ("--share-every", "--alpha"):
-                extra = tuple(x for k, v in zip(PS_DEFAULT[::2], PS_DEFAULT[1::2]) if k != flags[0] for x in (k, v))
-            runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), extra + flags,
-                            seed, n(10000), "MADDPG-PS " + " ".join(flags), {"n_agents": 3}))
+            runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), tuple(flags),
+                            seed, n(10000), label, {"n_agents": 3}))
     return matrix
 
 
+def adopt(run: Run) -> None:
+    """Give a run's folder its stable name. The scripts name it {env}__{exp_name}__{seed}__{time};
+    a sweep killed before renaming it leaves it so, and the next sweep finds it here."""
+    if not os.path.isdir(run.run_dir):
+        found = sorted(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*")))
+        if found:
+            os.rename(found[-1], run.run_dir)
+
+
 def status(run: Run) -> str:
+    adopt(run)
     path = os.path.join(run.run_dir, "summary.json")
     if os.path.exists(path):
         with open(path) as f:
@@ -129,15 +145,12 @@ def command_of(run: Run, checkpoint_every: int) -> list[str]:
 def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
     """One run in a subprocess; its run directory is renamed to the run id (stable across resumes)."""
     start = time.time()
-    before = set(glob.glob(os.path.join(SWEEP_DIR, "*")))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     os.makedirs(SWEEP_DIR, exist_ok=True)
     log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
     with open(log_path, "a") as log:
         code = subprocess.call(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
-    if not os.path.isdir(run.run_dir):  # a new run: maddpg.py named its folder {env}__{exp}__{seed}__{time}
-        (created,) = [d for d in set(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*"))) - before]
-        os.rename(created, run.run_dir)
+    adopt(run)
     return run, code, time.time() - start
 
 
@@ -146,8 +159,7 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     print(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, {args.jobs} at a time",
           flush=True)
     done, start = 0, time.time()
-    # A run's folder is only found after it ends (its name has a time stamp): keep new runs apart
-    # by running them in a pool of threads that each wait for one subprocess.
+    # threads, each waiting for one subprocess
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(execute, r, args.checkpoint_every) for r in todo]
         for future in as_completed(futures):

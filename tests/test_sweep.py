@@ -1,0 +1,33 @@
+"""The sweep runner: runs a matrix, skips finished runs, collects tidy CSVs."""
+
+import csv
+import os
+import subprocess
+import sys
+
+from helpers import ENV, ROOT
+
+SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
+
+
+def test_sweep_runs_skips_and_collects(tmp_path):
+    env = {**ENV, "SWEEP_ROOT": str(tmp_path)}
+    # fig4_spread at 1/1000 of its budget: 10 episodes per run, MADDPG and MADDPG-PS, one seed
+    tiny = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001", "--checkpoint-every", "4"]
+    first = subprocess.run([*SWEEP, "run", *tiny], capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0, first.stderr
+    assert "2 runs, 0 already finished, 2 to run" in first.stdout and "[2/2]" in first.stdout
+    second = subprocess.run([*SWEEP, "run", *tiny], capture_output=True, text=True, env=env, timeout=300)
+    assert "2 runs, 2 already finished, 0 to run" in second.stdout
+    listing = subprocess.run([*SWEEP, "list", *tiny], capture_output=True, text=True, env=env, timeout=60)
+    assert listing.stdout.count("finished") == 2
+    collect = subprocess.run([*SWEEP, "collect", *tiny, "--block", "5"], capture_output=True, text=True, env=env,
+                             timeout=120)
+    assert collect.returncode == 0, collect.stderr
+    with open(tmp_path / "results" / "runs.csv") as f:
+        runs = list(csv.DictReader(f))
+    assert sorted(r["label"] for r in runs) == ["MADDPG", "MADDPG-PS"]
+    assert all(r["episodes"] == "10" and float(r["seconds_per_1000_episodes"]) > 0 for r in runs)
+    with open(tmp_path / "results" / "curves.csv") as f:
+        curves = list(csv.DictReader(f))
+    assert len(curves) == 4 and {c["episode"] for c in curves} == {"5", "10"}
