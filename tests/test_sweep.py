@@ -31,3 +31,15 @@ def test_sweep_runs_skips_and_collects(tmp_path):
     with open(tmp_path / "results" / "curves.csv") as f:
         curves = list(csv.DictReader(f))
     assert len(curves) == 4 and {c["episode"] for c in curves} == {"5", "10"}
+
+
+def test_welch_t_against_known_values():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    assert abs(stats.student_t_sf(2.0, 10) - 0.03669) < 1e-4  # tables: P(T10 > 2) = 0.0367
+    assert abs(stats.t_quantile(0.975, 4) - 2.776) < 1e-3
+    result = stats.welch([1, 2, 3, 4], [2, 3, 4, 5.5])
+    # by hand: diff 1.125, se sqrt(1.6667/4 + 2.2292/4) = 0.9869, t 1.140
+    assert abs(result["diff"] - 1.125) < 1e-9 and abs(result["t"] - 1.1399) < 1e-3
+    assert result["low"] < 0 < result["high"] and 0.2 < result["p"] < 0.4
