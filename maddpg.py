@@ -366,20 +366,18 @@ class ReplayBuffer:
         )
 
     def state_dict(self) -> dict[str, Any]:
-        # Rows in insertion order from the oldest, so a smaller or larger buffer can be refilled.
-        order = (np.arange(self.size) + (self.pos if self.size == self.capacity else 0)) % self.capacity
-        arrays = {name: torch.from_numpy(getattr(self, name)[order].copy())
+        # The filled rows where they are, with the write position: a restored buffer draws the
+        # same minibatches from the same generator state, also after it has wrapped around.
+        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy())
                   for name in ("obs", "actions", "rewards", "next_obs", "terminated")}
-        return {"capacity": self.capacity, "size": self.size, **arrays}
+        return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
-        size = state["size"]
         for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
-            getattr(self, name)[:size] = state[name].numpy()
-        self.size = size
-        self.pos = size % self.capacity
+            getattr(self, name)[:state["size"]] = state[name].numpy()
+        self.size, self.pos = state["size"], state["pos"]
 
 
 # ---------------------------------------------------------------------------- one agent's update
@@ -651,6 +649,8 @@ if __name__ == "__main__":
         action_rng.bit_generator.state = checkpoint["rng"]["action"]
         minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
+        if args.cuda and checkpoint["rng"]["torch_cuda"]:
+            torch.cuda.set_rng_state_all(checkpoint["rng"]["torch_cuda"])
         if "buffer" in checkpoint:
             try:
                 buffer.load_state_dict(checkpoint["buffer"])
@@ -690,7 +690,8 @@ if __name__ == "__main__":
             "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
             "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
             "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
-                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state},
+                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state,
+                    "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
         }
         if args.checkpoint_buffer:
             state["buffer"] = buffer.state_dict()

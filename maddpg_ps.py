@@ -151,7 +151,7 @@ class Args:
     ps_classes: Optional[list[str]] = None
     """the classes that share (default: all; `none`: no class shares, which is MADDPG); the others train as in maddpg.py"""
     share_every: int = 100
-    """environment steps between shares of a class, at the start of training (paper V.A.2: 100 steps; I3)"""
+    """environment steps between shares of a class at the start of training (paper V.A.2: 100 steps; I3)"""
     alpha: float = 0.95
     """soft sharing factor: theta_k <- alpha theta_i + (1 - alpha) theta_k (paper V.A.2: 0.95; I1)"""
     share_nets: tuple[Literal["actor", "critic", "target_actor", "target_critic"], ...] = (
@@ -159,8 +159,8 @@ class Args:
     """the networks that are shared (paper IV: all four; its future work (1): only some; I2)"""
     share_schedule: Literal["linear", "constant"] = "linear"
     """how the share interval changes: from --share-every to --share-every-end (paper V.A.2; I4)"""
-    share_every_end: int = 1000
-    """the share interval, in environment steps, that the linear schedule reaches (I4)"""
+    share_every_end: int = 50
+    """the share interval, in environment steps, that the linear schedule reaches (I4: 50, two shares per evolution)"""
     share_schedule_fraction: float = 1.0
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
@@ -367,13 +367,23 @@ def share_interval(progress: float, start: int, end: int, schedule: str, fractio
     return int(round(start + (end - start) * min(progress / fraction, 1.0)))
 
 
+def shares_due(steps_since_last_share: Optional[int], interval: int) -> int:
+    """[Alg1 L12] How many shares fall due at a policy evolution (I3, I4): one if the class never
+    shared; else one per `interval` environment steps since its last share, so an interval shorter
+    than the evolutions' spacing shares several times (nothing else moves the parameters in between)."""
+    if steps_since_last_share is None:
+        return 1
+    return steps_since_last_share // interval
+
+
 @torch.no_grad()
 def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
                         share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator) -> None:
     """[Alg1 L13]-[Alg1 L15] Soft sharing from the updated agent i to every other agent k of its
     class: theta_k <- alpha * theta_i + (1 - alpha) * theta_k (I1), for each network in share_nets
-    (I2). With noise_std > 0 each k receives theta_i + N(0, noise_std^2) (the paper's future work).
-    Optimizer states are left as they are (I6)."""
+    (I2). With noise_std > 0 what is transmitted is theta_i + eps, eps ~ N(0, noise_std^2) drawn
+    for each k (the paper's future work), so that k moves to alpha * (theta_i + eps) + (1 - alpha)
+    * theta_k. Optimizer states are left as they are (I6)."""
     for kind in share_nets:
         received, sent = [], []
         for k in indices:
@@ -476,20 +486,18 @@ class ReplayBuffer:
         )
 
     def state_dict(self) -> dict[str, Any]:
-        # Rows in insertion order from the oldest, so a smaller or larger buffer can be refilled.
-        order = (np.arange(self.size) + (self.pos if self.size == self.capacity else 0)) % self.capacity
-        arrays = {name: torch.from_numpy(getattr(self, name)[order].copy())
+        # The filled rows where they are, with the write position: a restored buffer draws the
+        # same minibatches from the same generator state, also after it has wrapped around.
+        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy())
                   for name in ("obs", "actions", "rewards", "next_obs", "terminated")}
-        return {"capacity": self.capacity, "size": self.size, **arrays}
+        return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
-        size = state["size"]
         for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
-            getattr(self, name)[:size] = state[name].numpy()
-        self.size = size
-        self.pos = size % self.capacity
+            getattr(self, name)[:state["size"]] = state[name].numpy()
+        self.size, self.pos = state["size"], state["pos"]
 
 
 # ---------------------------------------------------------------------------- one agent's update
@@ -755,6 +763,7 @@ if __name__ == "__main__":
     # of the run's randomness does not depend on them
     share_rng = np.random.default_rng([args.seed, 2])
     last_share_step: dict[str, int] = {}
+    schedule_episodes = args.share_schedule_fraction * args.total_episodes  # I4: fixed when the run starts
     global_step, episode, wall_seconds, policy_evolution_seconds, sharing_seconds = 0, 0, 0.0, 0.0, 0.0
     episode_returns: list[np.ndarray] = []
     episode_end_steps: list[int] = []
@@ -765,12 +774,15 @@ if __name__ == "__main__":
         global_step, episode = checkpoint["global_step"], checkpoint["episode"]
         wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
         sharing_seconds, last_share_step = checkpoint["sharing_seconds"], checkpoint["last_share_step"]
+        schedule_episodes = checkpoint["schedule_episodes"]  # a larger --total-episodes does not stretch it
         share_rng.bit_generator.state = checkpoint["rng"]["share"]
         episode_returns = list(checkpoint["episode_returns"].numpy())
         episode_end_steps = checkpoint["episode_end_steps"].tolist()
         action_rng.bit_generator.state = checkpoint["rng"]["action"]
         minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
+        if args.cuda and checkpoint["rng"]["torch_cuda"]:
+            torch.cuda.set_rng_state_all(checkpoint["rng"]["torch_cuda"])
         if "buffer" in checkpoint:
             try:
                 buffer.load_state_dict(checkpoint["buffer"])
@@ -807,12 +819,13 @@ if __name__ == "__main__":
             **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in optimizers.items()},
             "global_step": global_step, "episode": episode, "wall_seconds": wall_seconds,
             "policy_evolution_seconds": policy_evolution_seconds,
-            "sharing_seconds": sharing_seconds, "last_share_step": last_share_step,
+            "sharing_seconds": sharing_seconds, "last_share_step": last_share_step, "schedule_episodes": schedule_episodes,
             "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
             "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
             "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
                     "share": share_rng.bit_generator.state,
-                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state},
+                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state,
+                    "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
         }
         if args.checkpoint_buffer:
             state["buffer"] = buffer.state_dict()
@@ -843,9 +856,9 @@ if __name__ == "__main__":
                         "share_every_end": args.share_every_end,
                         "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
                         "share_step": "environment steps (I3)",
-                        "final_share_interval": share_interval(episode / args.total_episodes, args.share_every,
-                                                               args.share_every_end, args.share_schedule,
-                                                               args.share_schedule_fraction)},
+                        "schedule_episodes": schedule_episodes,
+                        "final_share_interval": share_interval(episode / schedule_episodes, args.share_every,
+                                                               args.share_every_end, args.share_schedule, 1.0)},
             "final_return_episodes": len(returns),
             "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in classes.items()},
@@ -907,8 +920,8 @@ if __name__ == "__main__":
                 if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
                     update_start = time.perf_counter()
                     losses = {}
-                    interval = share_interval(episode / args.total_episodes, args.share_every, args.share_every_end,
-                                              args.share_schedule, args.share_schedule_fraction)
+                    interval = share_interval(episode / schedule_episodes, args.share_every, args.share_every_end,
+                                              args.share_schedule, 1.0)
                     log_now = global_step - last_log_step >= args.log_every
                     distances: dict[str, dict[str, float]] = {}
                     diagnostic_seconds = 0.0  # the logged distances are not part of the method's time
@@ -923,7 +936,8 @@ if __name__ == "__main__":
                                                      actor_optimizers, critic_optimizers, obs_slices, action_slices,
                                                      action_parts, args)
                         # [Alg1 L12] I3: "every n steps" counts environment steps, checked at policy evolutions
-                        due = class_name not in last_share_step or global_step - last_share_step[class_name] >= interval
+                        due = shares_due(global_step - last_share_step[class_name] if class_name in last_share_step
+                                         else None, interval)
                         if sharing and len(indices) > 1 and due:
                             if log_now:
                                 diagnostic_start = time.perf_counter()
@@ -931,8 +945,9 @@ if __name__ == "__main__":
                                     [networks[kind][k] for k in indices]) for kind in ("actor", "critic")}
                                 diagnostic_seconds += time.perf_counter() - diagnostic_start
                             share_start = time.perf_counter()
-                            share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha,
-                                                args.share_noise, share_rng)  # [Alg1 L13]-[Alg1 L15]
+                            for _ in range(due):
+                                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha,
+                                                    args.share_noise, share_rng)  # [Alg1 L13]-[Alg1 L15]
                             sharing_seconds += time.perf_counter() - share_start
                             last_share_step[class_name] = global_step
                             if log_now:

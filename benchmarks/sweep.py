@@ -23,6 +23,7 @@ import csv
 import glob
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -145,6 +146,8 @@ def command_of(run: Run, checkpoint_every: int) -> list[str]:
 def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
     """One run in a subprocess; its run directory is renamed to the run id (stable across resumes)."""
     start = time.time()
+    if os.path.isdir(run.run_dir) and not os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
+        shutil.rmtree(run.run_dir)  # a run killed before its first checkpoint starts again
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     os.makedirs(SWEEP_DIR, exist_ok=True)
     log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
@@ -160,15 +163,22 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
           flush=True)
     done, start = 0, time.time()
     # threads, each waiting for one subprocess
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(execute, r, args.checkpoint_every) for r in todo]
+    pool = ThreadPoolExecutor(max_workers=args.jobs)
+    futures = [pool.submit(execute, r, args.checkpoint_every) for r in todo]
+    try:
         for future in as_completed(futures):
             run, code, seconds = future.result()
             done += 1
             elapsed = time.time() - start
             left = elapsed / done * (len(todo) - done)
-            print(f"[{done}/{len(todo)}] {run.run_id}: {'ok' if code == 0 else f'exit {code}'} in {seconds / 60:.1f} min; "
+            print(f"[{done}/{len(todo)}] {run.run_id}: {status(run)} (exit {code}) in {seconds / 60:.1f} min; "
                   f"about {left / 60:.0f} min left", flush=True)
+    except KeyboardInterrupt:
+        # the runs got the same Ctrl-C: each checkpoints and stops; start no other
+        print("stopping: the running runs checkpoint and stop; the same command continues them", flush=True)
+        pool.shutdown(wait=True, cancel_futures=True)
+        sys.exit(130)
+    pool.shutdown()
 
 
 def read_returns(run_dir: str) -> tuple[list[str], list[list[float]]]:

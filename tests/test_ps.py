@@ -193,3 +193,20 @@ def test_sharing_bad_input(args, message, tmp_path):
     out = tmp_path / "runs"
     assert_one_line_error(run_in_process("maddpg_ps.py", *args, output_dir=out), message)
     assert not out.exists()
+
+
+def test_shares_due_counts_intervals_since_the_last_share():
+    assert maddpg_ps.shares_due(None, 100) == 1  # the class never shared
+    assert maddpg_ps.shares_due(100, 100) == 1
+    assert maddpg_ps.shares_due(99, 100) == 0
+    assert maddpg_ps.shares_due(100, 50) == 2  # late in the default schedule: two shares per evolution
+    assert maddpg_ps.shares_due(200, 150) == 1
+
+
+def test_two_soft_shares_leave_a_squared_gap():
+    networks = make_networks(n=2)
+    before = snapshot(networks)
+    for _ in range(2):
+        maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0))
+    gap = flat(networks["actor"][1]) - before["actor"][0]
+    assert torch.allclose(gap, 0.05 ** 2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)

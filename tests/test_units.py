@@ -131,11 +131,13 @@ def test_buffer_wraps_around_and_keeps_agents_joint(algo):
     assert obs.shape == (500, 3) and actions.shape == (500, 4) and rewards.shape == (500, 2) and terminated.shape == (500, 1)
     assert set(obs[:, 0].tolist()) == {2.0, 3.0, 4.0}  # every stored row is drawn, nothing else
     assert torch.equal(next_obs[:, 0], obs[:, 0] + 1) and torch.equal(rewards[:, 1], -obs[:, 0])  # rows stay whole
-    state = buffer.state_dict()
-    assert state["obs"][:, 0].tolist() == [2, 3, 4]  # oldest first
     copy = algo.ReplayBuffer(3, [2, 1], [2, 2])
-    copy.load_state_dict(state)
-    assert copy.size == 3 and sorted(copy.obs[:, 0]) == [2, 3, 4]
+    copy.load_state_dict(buffer.state_dict())
+    assert copy.size == 3 and copy.pos == 2
+    # a restored buffer, wrapped around, draws the same rows from the same generator
+    for a, b in zip(buffer.sample(8, np.random.default_rng(1), torch.device("cpu")),
+                    copy.sample(8, np.random.default_rng(1), torch.device("cpu"))):
+        assert torch.equal(a, b)
     copy.add(np.full(3, 9), np.full(4, 9), np.zeros(2), np.zeros(3), False)  # overwrites the oldest (2)
     assert sorted(copy.obs[:, 0]) == [3, 4, 9]
 
