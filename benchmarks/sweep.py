@@ -7,8 +7,9 @@
 
 Each run is a subprocess of maddpg.py or maddpg_ps.py with one torch thread, `--jobs` at a time
 (default: one per core). A run whose summary.json says "finished" is skipped; one that was
-stopped (Ctrl-C on the sweep, a closed laptop) left a checkpoint every `--checkpoint-every`
-episodes and continues from it with --resume. Runs live in benchmarks/sweeps/runs/<run id>/.
+stopped (Ctrl-C on the sweep, a closed laptop) left a checkpoint, with its replay buffer, every
+`--checkpoint-every` episodes and continues from it with --resume, exactly as if never stopped.
+Runs live in benchmarks/sweeps/runs/<run id>/ (not committed; `collect` gathers what is).
 
 `collect` writes benchmarks/results/:
   runs.csv     one row per run: its configuration, timings and final return per class
@@ -139,7 +140,7 @@ def command_of(run: Run, checkpoint_every: int) -> list[str]:
                 "--total-episodes", str(run.episodes)]
     return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, "--seed", str(run.seed),
             "--total-episodes", str(run.episodes), "--torch-threads", "1", "--checkpoint-every", str(checkpoint_every),
-            "--save-model", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,
+            "--save-model", "--checkpoint-buffer", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,
             "--exp-name", run.run_id]
 
 
@@ -243,7 +244,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     parser.add_argument("--scale", type=float, default=1.0, help="multiplies every episode budget")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs (default: one per core)")
-    parser.add_argument("--checkpoint-every", type=int, default=500, help="episodes between a run's checkpoints")
+    parser.add_argument("--checkpoint-every", type=int, default=1000, help="episodes between a run's checkpoints")
     parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
     parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
     args = parser.parse_args()

@@ -17,15 +17,29 @@ def final_state(run_dir):
     return summary_of(run_dir), checkpoint
 
 
+def interrupt_after(script, args, line_start, output_dir):
+    """Start a run, send it SIGINT once it printed a line starting with `line_start`."""
+    command = [sys.executable, os.path.join(ROOT, script), *args, "--output-dir", str(output_dir)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    for line in process.stdout:
+        if line.startswith(line_start):
+            break
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    return process.returncode, stdout, stderr
+
+
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_interrupted_and_resumed_run_ends_like_an_uninterrupted_one(script, tmp_path):
-    common = [*SHORT, "--checkpoint-buffer", "--save-model", "--seed", "5"]
+    common = [*SHORT, "--checkpoint-buffer", "--save-model", "--seed", "5", "--print-every", "4"]
     assert run(script, *common, output_dir=tmp_path / "whole").returncode == 0
-    # the same run stopped at episode 10 (a checkpoint), then resumed to 24
-    first = run(script, *common, "--total-episodes", "10", output_dir=tmp_path / "parts")
-    assert first.returncode == 0, first.stderr
+    # the same run, Ctrl-C after episode 12 (past learning_starts), then resumed
+    code, stdout, stderr = interrupt_after(script, common, "episode 12/24", tmp_path / "parts")
+    assert code == 0 and "continue with --resume" in stdout, stderr
     part_dir = only_run_dir(tmp_path / "parts")
-    second = run(script, "--resume", os.path.join(part_dir, "checkpoint.pt"), "--total-episodes", "24")
+    stopped_at = summary_of(part_dir)["episodes"]
+    assert 12 <= stopped_at < 24
+    second = run(script, "--resume", os.path.join(part_dir, "checkpoint.pt"))
     assert second.returncode == 0, second.stderr
     whole, whole_checkpoint = final_state(only_run_dir(tmp_path / "whole"))
     parts, parts_checkpoint = final_state(part_dir)

@@ -210,3 +210,13 @@ def test_two_soft_shares_leave_a_squared_gap():
         maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0))
     gap = flat(networks["actor"][1]) - before["actor"][0]
     assert torch.allclose(gap, 0.05 ** 2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)
+
+
+def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
+    first = run("maddpg_ps.py", *SHORT, "--total-episodes", "10", "--save-model", output_dir=tmp_path)
+    assert first.returncode == 0, first.stderr
+    run_dir = only_run_dir(tmp_path)
+    second = run("maddpg_ps.py", "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", "20")
+    assert second.returncode == 0, second.stderr
+    sharing = summary_of(run_dir)["sharing"]
+    assert sharing["schedule_episodes"] == 10 and sharing["final_share_interval"] == 50  # the end of its schedule
