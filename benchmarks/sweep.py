@@ -77,7 +77,7 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     # Fig. 4 and 5: the three scenarios, the paper's sharing classes
     pair("fig4_spread", ["--env", "simple_spread", "--n-agents", "3"], PS_DEFAULT, 10000, {"n_agents": 3})
     pair("fig4_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
-         PS_DEFAULT + ["--ps-classes", "adversary"], 10000, {"n_agents": 4})
+         PS_DEFAULT + ["--ps-classes", "adversary"], 5000, {"n_agents": 4})
     pair("fig4_worldcomm", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
          PS_DEFAULT + ["--ps-classes", "agent"], 5000, {"n_agents": 6})
     # Figs. 6 and 7: cooperative navigation with N = 2, 4, 5 (N = 3 is fig4_spread)
@@ -114,10 +114,20 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
 def adopt(run: Run) -> None:
     """Give a run's folder its stable name. The scripts name it {env}__{exp_name}__{seed}__{time};
     a sweep killed before renaming it leaves it so, and the next sweep finds it here."""
-    if not os.path.isdir(run.run_dir):
+    if not os.path.isdir(run.run_dir) and not running(run):
         found = sorted(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*")))
         if found:
             os.rename(found[-1], run.run_dir)
+
+
+def running(run: Run) -> bool:
+    """Whether a sweep's subprocess is writing this run now (its folder must not be renamed)."""
+    try:
+        with open(os.path.join(SWEEP_DIR, f"{run.run_id}.pid")) as f:
+            os.kill(int(f.read()), 0)
+        return True
+    except (OSError, ValueError):
+        return False
 
 
 def status(run: Run) -> str:
@@ -152,8 +162,13 @@ def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     os.makedirs(SWEEP_DIR, exist_ok=True)
     log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
+    pid_path = os.path.join(SWEEP_DIR, f"{run.run_id}.pid")
     with open(log_path, "a") as log:
-        code = subprocess.call(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+        process = subprocess.Popen(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+        with open(pid_path, "w") as f:
+            f.write(str(process.pid))
+        code = process.wait()
+    os.remove(pid_path)
     adopt(run)
     return run, code, time.time() - start
 
