@@ -3,7 +3,8 @@
     python benchmarks/plots.py
 
 speed_ps_2_3_4_5.json (benchmarks/speed.py)   -> benchmarks/results/speed.png
-curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig6_time.png, ...
+curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig5_time.png,
+                                                 fig6_time.png, fig7_curves.png, time_n.png, ablation.png
 Figures whose data is not there yet are skipped, with a line saying so.
 """
 
@@ -22,6 +23,7 @@ import numpy as np  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 PAPER_WHOLE_RUN_RATIO = {2: 1 - 0.058, 3: 1 - 0.135, 4: 1 - 0.199, 5: 1 - 0.22}
+PAPER_FIG5_RATIO = {"fig4_spread": 1 - 0.135, "fig4_tag": 1 - 0.171, "fig4_worldcomm": 1 - 0.14}
 COLORS = {"MADDPG": "tab:blue", "MADDPG-PS": "tab:orange"}
 
 
@@ -107,25 +109,113 @@ def plot_curves(experiments: list[tuple[str, str, str]], out_name: str, title: s
     print(f"wrote {out}")
 
 
+def plot_time_bars(experiments: list[tuple[str, str, float]], out_name: str, title: str) -> None:
+    """experiments: (experiment, x label, the paper's time ratio). Left: seconds per 1000 episodes,
+    median over seeds with each seed as a dot; right: MADDPG-PS / MADDPG per seed, its median, the paper."""
+    rows = read_csv("runs.csv")
+    present = [(e, name, paper) for e, name, paper in experiments
+               if {"MADDPG", "MADDPG-PS"} <= {r["label"] for r in rows if r["experiment"] == e}]
+    if not present:
+        print(f"skip {out_name}: none of {[e for e, _, _ in experiments]} in runs.csv")
+        return
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    x = np.arange(len(present))
+    for offset, label in ((-0.2, "MADDPG"), (0.2, "MADDPG-PS")):
+        for k, (experiment, _, _) in enumerate(present):
+            seconds = [float(r["seconds_per_1000_episodes"]) for r in rows
+                       if r["experiment"] == experiment and r["label"] == label]
+            left.bar(k + offset, np.median(seconds), 0.38, color=COLORS[label], label=label if k == 0 else None)
+            left.plot([k + offset] * len(seconds), seconds, "k.", markersize=4)
+    left.set_xticks(x, [name for _, name, _ in present])
+    left.set_ylabel("seconds per 1000 episodes (median; dots: seeds)")
+    left.set_title("whole run")
+    left.legend(fontsize=8)
+    for k, (experiment, _, paper) in enumerate(present):
+        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
+                  if r["experiment"] == experiment and r["label"] == "MADDPG"}
+        ratios = [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
+                  if r["experiment"] == experiment and r["label"] == "MADDPG-PS" and r["seed"] in maddpg]
+        right.plot([k] * len(ratios), ratios, ".", color=COLORS["MADDPG-PS"], markersize=6,
+                   label="per seed" if k == 0 else None)
+        right.plot([k - 0.25, k + 0.25], [np.median(ratios)] * 2, "-", color=COLORS["MADDPG-PS"], linewidth=2,
+                   label="median" if k == 0 else None)
+        right.plot([k - 0.25, k + 0.25], [paper] * 2, "k--", label="paper" if k == 0 else None)
+    right.axhline(1.0, color="gray", linewidth=0.5)
+    right.set_xticks(x, [name for _, name, _ in present])
+    right.set_ylabel("MADDPG-PS / MADDPG time (same seed)")
+    right.set_title("time ratio")
+    right.legend(fontsize=8)
+    fig.suptitle(title + " (two runs at a time on 2 cores)", fontsize=11)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, out_name)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 def plot_time_n() -> None:
     rows = [r for r in read_csv("runs.csv") if r["experiment"] == "time_n"]
     if not rows:
         print("skip time_n.png: no time_n runs in runs.csv")
         return
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    for label in ("MADDPG", "MADDPG-PS"):
-        points = sorted((int(r["n_agents"]), float(r["policy_evolution_seconds"]) / float(r["episodes"]) * 1000)
-                        for r in rows if r["label"] == label)
-        if points:
-            ax.loglog(*zip(*points), "o-", label=f"{label}: policy evolution", color=COLORS[label])
-    ns = np.array(sorted({int(r["n_agents"]) for r in rows}))
-    ax.set_xticks(ns, [str(n) for n in ns])
-    ax.set_xlabel("agents N (log)")
-    ax.set_ylabel("seconds per 1000 episodes (log)")
-    ax.set_title("simple_spread: policy evolution time")
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    panels = ((axes[0], "policy_evolution_seconds", "policy evolution"), (axes[1], None, "whole run"))
+    for ax, key, name in panels:
+        for label in ("MADDPG", "MADDPG-PS"):
+            points = sorted((int(r["n_agents"]),
+                             float(r[key]) / float(r["episodes"]) * 1000 if key else float(r["seconds_per_1000_episodes"]))
+                            for r in rows if r["label"] == label)
+            if len(points) < 2:
+                continue
+            ns, seconds = map(np.array, zip(*points))
+            slope, intercept = np.polyfit(np.log(ns), np.log(seconds), 1)
+            ax.loglog(ns, seconds, "o", color=COLORS[label])
+            ax.loglog(ns, np.exp(intercept) * ns ** slope, "-", color=COLORS[label], label=f"{label}: fit N^{slope:.2f}")
+            if key:  # the cost model's exponents through the smallest N
+                ax.loglog(ns, seconds[0] * (ns / ns[0]) ** (2 if label == "MADDPG" else 1), ":", color=COLORS[label],
+                          label=f"N^{2 if label == 'MADDPG' else 1} from N={ns[0]}")
+        ns = sorted({int(r["n_agents"]) for r in rows})
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.minorticks_off()
+        ax.set_xlabel("agents N (log)")
+        ax.set_ylabel("seconds per 1000 episodes (log)")
+        ax.set_title(f"simple_spread: {name}")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Time against N (one seed, {rows[0]['episodes']} episodes, two runs at a time on 2 cores)", fontsize=11)
     fig.tight_layout()
     out = os.path.join(RESULTS, "time_n.png")
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+def plot_ablation() -> None:
+    import stats  # the same window and reference as the table in stats.md
+
+    runs = [r for r in read_csv("runs.csv") if r["experiment"] == "ablation"]
+    if not runs:
+        print("skip ablation.png: no ablation runs in runs.csv")
+        return
+    episodes = int(runs[0]["episodes"])
+    labels = list(dict.fromkeys(r["label"] for r in runs))
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(labels) + 1.5))
+    for k, label in enumerate(labels):
+        values = [float(r["final_return_agent"]) for r in runs if r["label"] == label]
+        ax.plot(values, [k] * len(values), ".", color=COLORS["MADDPG-PS"], markersize=7)
+        ax.plot([np.mean(values)] * 2, [k - 0.3, k + 0.3], "-", color=COLORS["MADDPG-PS"], linewidth=2)
+    blocks: dict[str, dict[int, float]] = defaultdict(dict)
+    for c in read_csv("curves.csv"):
+        if c["experiment"] == "fig4_spread" and c["label"] == "MADDPG" and c["class"] == "agent":
+            blocks[c["seed"]][int(c["episode"])] = float(c["return"])
+    maddpg = [stats.window_mean(b, episodes - 1000, episodes) for b in blocks.values() if max(b) >= episodes]
+    if maddpg:
+        ax.axvline(np.mean(maddpg), color=COLORS["MADDPG"], linestyle="--",
+                   label=f"MADDPG, same episodes ({len(maddpg)} seeds of fig4_spread)")
+    ax.set_yticks(range(len(labels)), [label.replace("MADDPG-PS ", "") for label in labels], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"final return per agent, episodes {episodes - 999}-{episodes} (dots: seeds; bar: mean)")
+    ax.set_title("MADDPG-PS ablation, simple_spread N=3 (flags changed from the defaults)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, "ablation.png")
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
@@ -136,6 +226,15 @@ if __name__ == "__main__":
                  ("fig4_tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
                  ("fig4_worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries")],
                 "fig4_curves.png", "Fig. 4: MADDPG vs MADDPG-PS")
-    plot_curves([(f"fig67_spread_n{n}", "agent", f"cooperative navigation, N={n}") for n in (2, 4, 5)],
+    plot_time_bars([("fig4_spread", "navigation N=3", PAPER_FIG5_RATIO["fig4_spread"]),
+                    ("fig4_tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
+                    ("fig4_worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"])],
+                   "fig5_time.png", "Fig. 5: training time on the three scenarios")
+    plot_time_bars([(experiment, f"N={n}", PAPER_WHOLE_RUN_RATIO[n]) for n, experiment in
+                    ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))],
+                   "fig6_time.png", "Fig. 6: cooperative navigation, training time against N")
+    plot_curves([(experiment, "agent", f"cooperative navigation, N={n}") for n, experiment in
+                 ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))],
                 "fig7_curves.png", "Fig. 7: cooperative navigation with N agents")
     plot_time_n()
+    plot_ablation()

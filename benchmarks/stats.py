@@ -54,6 +54,109 @@ def welch(a: list[float], b: list[float]) -> dict:
     return {"diff": diff, "t": t, "dof": dof, "p": 2 * student_t_sf(abs(t), dof), "low": diff - half, "high": diff + half}
 
 
+def loglog_slope(xs: list[float], ys: list[float]) -> float:
+    """The least-squares slope of log y on log x: the exponent k of y ~ x^k."""
+    lx, ly = [math.log(x) for x in xs], [math.log(y) for y in ys]
+    mx, my = statistics.mean(lx), statistics.mean(ly)
+    return sum((a - mx) * (b - my) for a, b in zip(lx, ly)) / sum((a - mx) ** 2 for a in lx)
+
+
+def window_mean(blocks: dict[int, float], first: int, last: int) -> float:
+    """Mean of the curve blocks (keyed by their last episode) that lie in episodes first+1..last."""
+    inside = [value for end, value in blocks.items() if first < end <= last]
+    if not inside:
+        raise ValueError(f"no blocks in episodes {first + 1}..{last}")
+    return statistics.mean(inside)
+
+
+def fmt_welch(a: list[float], b: list[float]) -> str:
+    if len(a) < 2 or len(b) < 2:
+        return "n/a (needs 2 seeds each)"
+    w = welch(a, b)
+    p = "p < 0.001" if w["p"] < 0.001 else f"p = {w['p']:.3f}"
+    return f"{w['diff']:+.2f} [{w['low']:+.2f}, {w['high']:+.2f}], {p}"
+
+
+def time_ratio_lines(rows: list[dict]) -> list[str]:
+    """Whole-run seconds per 1000 episodes, MADDPG-PS over MADDPG of the same seed, per experiment."""
+    lines = ["## Time, MADDPG-PS / MADDPG, against the paper", "",
+             "Seconds per 1000 episodes of the whole run; the ratio is taken per seed (same seed, same scenario),",
+             "then its median and range over seeds. The sweep ran two runs at a time on two cores.", "",
+             "| experiment | seeds | MADDPG s/1000 ep (median) | MADDPG-PS s/1000 ep (median) | ratio, median [range] | paper |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for experiment, paper in PAPER_TIME_SAVING.items():
+        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
+                  if r["experiment"] == experiment and r["label"] == "MADDPG"}
+        ps = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
+              if r["experiment"] == experiment and r["label"] == "MADDPG-PS"}
+        ratios = [ps[seed] / maddpg[seed] for seed in ps if seed in maddpg]
+        if ratios:
+            lines.append(f"| {experiment} | {len(ratios)} | {statistics.median(maddpg.values()):.1f} | "
+                         f"{statistics.median(ps.values()):.1f} | {statistics.median(ratios):.3f} "
+                         f"[{min(ratios):.3f}-{max(ratios):.3f}] | {1 - paper / 100:.3f} ({paper}% less) |")
+    return lines + [""]
+
+
+def time_n_lines(rows: list[dict]) -> list[str]:
+    """Policy-evolution and whole-run time against N (one seed per point), and the fitted exponents."""
+    runs = [r for r in rows if r["experiment"] == "time_n"]
+    if not runs:
+        return []
+    per = lambda r, key: float(r[key]) / float(r["episodes"]) * 1000  # noqa: E731
+    by_n: dict[int, dict[str, dict]] = defaultdict(dict)
+    for r in runs:
+        by_n[int(r["n_agents"])][r["label"]] = r
+    lines = ["## time_n: time against the number of agents (simple_spread, one seed, "
+             f"{runs[0]['episodes']} episodes, learning from step 1024)", "",
+             "| N | MADDPG policy evolution s/1000 ep | MADDPG-PS policy evolution | ratio (1/N) | MADDPG whole run | MADDPG-PS whole run | ratio |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    both = sorted(n for n, labels in by_n.items() if {"MADDPG", "MADDPG-PS"} <= set(labels))
+    for n in both:
+        m, p = by_n[n]["MADDPG"], by_n[n]["MADDPG-PS"]
+        pe_m, pe_p = per(m, "policy_evolution_seconds"), per(p, "policy_evolution_seconds")
+        wall_m, wall_p = float(m["seconds_per_1000_episodes"]), float(p["seconds_per_1000_episodes"])
+        lines.append(f"| {n} | {pe_m:.1f} | {pe_p:.1f} | {pe_p / pe_m:.2f} ({1 / n:.2f}) | {wall_m:.1f} | {wall_p:.1f} | "
+                     f"{wall_p / wall_m:.2f} |")
+    if len(both) >= 2:
+        lines += [""]
+        for label in ("MADDPG", "MADDPG-PS"):
+            pe = [per(by_n[n][label], "policy_evolution_seconds") for n in both]
+            wall = [float(by_n[n][label]["seconds_per_1000_episodes"]) for n in both]
+            lines.append(f"- {label}: policy evolution grows as N^{loglog_slope(both, pe):.2f}, the whole run as "
+                         f"N^{loglog_slope(both, wall):.2f} (least squares on log-log, N = {both[0]}..{both[-1]})")
+    return lines + [""]
+
+
+def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
+    """Each ablation configuration against MADDPG-PS with the defaults at the same budget (Welch),
+    and MADDPG over the same episodes of its fig4_spread runs (a MADDPG run does not depend on
+    its budget, so its first episodes are those of a shorter run)."""
+    runs = [r for r in rows if r["experiment"] == "ablation"]
+    if not runs:
+        return []
+    episodes = int(runs[0]["episodes"])
+    final = lambda label: [float(r["final_return_agent"]) for r in runs if r["label"] == label]  # noqa: E731
+    blocks: dict[str, dict[int, float]] = defaultdict(dict)
+    for c in curves:
+        if c["experiment"] == "fig4_spread" and c["label"] == "MADDPG" and c["class"] == "agent":
+            blocks[c["seed"]][int(c["episode"])] = float(c["return"])
+    maddpg = [window_mean(b, episodes - 1000, episodes) for b in blocks.values() if max(b) >= episodes]
+    defaults = final("MADDPG-PS defaults")
+    lines = [f"## ablation: final return per agent (episodes {episodes - 999}-{episodes}), simple_spread N=3", "",
+             "| configuration | seeds | final return (mean +/- std) | minus MADDPG-PS defaults [95%], Welch | minus MADDPG [95%], Welch |",
+             "| --- | --- | --- | --- | --- |"]
+    sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
+    if maddpg:
+        lines.append(f"| MADDPG (fig4_spread runs, same episodes) | {len(maddpg)} | {statistics.mean(maddpg):.2f} +/- "
+                     f"{sd(maddpg):.2f} | | |")
+    for label in dict.fromkeys(r["label"] for r in runs):
+        values = final(label)
+        versus_defaults = "" if label == "MADDPG-PS defaults" else fmt_welch(defaults, values)
+        lines.append(f"| {label} | {len(values)} | {statistics.mean(values):.2f} +/- {sd(values):.2f} | "
+                     f"{versus_defaults} | {fmt_welch(maddpg, values) if maddpg else 'n/a'} |")
+    return lines + [""]
+
+
 def main() -> None:
     path = os.path.join(RESULTS, "runs.csv")
     if not os.path.exists(path):
@@ -101,6 +204,9 @@ def main() -> None:
                           f"range {min(ratios):.3f}-{max(ratios):.3f} ({len(ratios)} seeds)"
                           + (f"; the paper: {1 - paper / 100:.3f} ({paper}% less)." if paper else ".")]
         lines.append("")
+    curves_path = os.path.join(RESULTS, "curves.csv")
+    curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
+    lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))

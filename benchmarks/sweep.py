@@ -79,7 +79,7 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     pair("fig4_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
          PS_DEFAULT + ["--ps-classes", "adversary"], 5000, {"n_agents": 4})
     pair("fig4_worldcomm", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
-         PS_DEFAULT + ["--ps-classes", "agent"], 5000, {"n_agents": 6})
+         PS_DEFAULT + ["--ps-classes", "agent"], 3000, {"n_agents": 6})  # the slowest env: ~120 s/1000 episodes
     # Figs. 6 and 7: cooperative navigation with N = 2, 4, 5 (N = 3 is fig4_spread)
     for agents in (2, 4, 5):
         pair(f"fig67_spread_n{agents}", ["--env", "simple_spread", "--n-agents", str(agents)], PS_DEFAULT, 10000,
@@ -91,10 +91,14 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
             runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1500),
                             label, {"n_agents": agents}))
-    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return);
-    # the reference point is fig4_spread's MADDPG-PS (--share-every 100 --alpha 0.95, all nets)
+    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return), 5000
+    # episodes (half of fig4_spread, to fit the budget), against the defaults at the same budget;
+    # MADDPG's reference is fig4_spread's MADDPG over the same episodes (its runs do not depend on
+    # the budget, unlike MADDPG-PS's linear schedule)
     ablation = [
-        ["--share-every", "1000", "--alpha", "0.95"],
+        list(PS_DEFAULT),
+        # a constant interval: with the default linear schedule both would end at 50 steps
+        ["--share-every", "1000", "--alpha", "0.95", "--share-schedule", "constant"],
         ["--share-every", "100", "--alpha", "0.5"],
         ["--share-every", "100", "--alpha", "1.0"],
         [*PS_DEFAULT, "--share-nets", "actor"],
@@ -104,10 +108,11 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     ]
     for flags in ablation:
         runs = matrix.setdefault("ablation", [])
-        label = "MADDPG-PS " + " ".join(f for f in flags if f not in PS_DEFAULT or flags[:4] != PS_DEFAULT)
+        changed = flags[len(PS_DEFAULT):] if flags[:len(PS_DEFAULT)] == PS_DEFAULT else flags
+        label = "MADDPG-PS " + (" ".join(changed) if changed else "defaults")
         for seed in seeds[:3]:
             runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), tuple(flags),
-                            seed, n(10000), label, {"n_agents": 3}))
+                            seed, n(5000), label, {"n_agents": 3}))
     return matrix
 
 

@@ -43,3 +43,45 @@ def test_welch_t_against_known_values():
     # by hand: diff 1.125, se sqrt(1.6667/4 + 2.2292/4) = 0.9869, t 1.140
     assert abs(result["diff"] - 1.125) < 1e-9 and abs(result["t"] - 1.1399) < 1e-3
     assert result["low"] < 0 < result["high"] and 0.2 < result["p"] < 0.4
+
+
+def test_stats_helpers_by_hand():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    # y = 3 x^2 exactly, and y = x with noise-free points: slopes 2 and 1
+    assert abs(stats.loglog_slope([2, 4, 8], [12, 48, 192]) - 2.0) < 1e-12
+    assert abs(stats.loglog_slope([2, 3, 10], [2, 3, 10]) - 1.0) < 1e-12
+    # blocks keyed by their last episode: 4100..5000 are the ten blocks of episodes 4001-5000
+    blocks = {end: float(end) for end in range(100, 10001, 100)}
+    assert stats.window_mean(blocks, 4000, 5000) == sum(range(4100, 5001, 100)) / 10
+    try:
+        stats.window_mean(blocks, 20000, 21000)
+        raise AssertionError("an empty window must raise")
+    except ValueError as error:
+        assert "20001..21000" in str(error)
+
+
+def test_stats_time_n_and_ablation_tables():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    rows = []
+    for n in (2, 4, 8):  # MADDPG's policy evolution as N^2, MADDPG-PS's as N
+        for label, pe in (("MADDPG", 0.5 * n * n), ("MADDPG-PS", 0.5 * n)):
+            rows.append({"experiment": "time_n", "label": label, "n_agents": str(n), "episodes": "1000",
+                         "policy_evolution_seconds": str(pe), "seconds_per_1000_episodes": str(10 + pe)})
+    text = "\n".join(stats.time_n_lines(rows))
+    assert "MADDPG: policy evolution grows as N^2.00" in text and "MADDPG-PS: policy evolution grows as N^1.00" in text
+    assert "| 4 | 8.0 | 2.0 | 0.25 (0.25) |" in text
+
+    runs = [{"experiment": "ablation", "label": label, "episodes": "2000", "final_return_agent": str(value)}
+            for label, values in (("MADDPG-PS defaults", (-10, -11, -12)), ("MADDPG-PS --alpha 1.0", (-12, -13, -14)))
+            for value in values]
+    curves = [{"experiment": "fig4_spread", "label": "MADDPG", "class": "agent", "seed": str(seed),
+               "episode": str(end), "return": str(-9.0 if end > 1000 else -30.0)}
+              for seed in (1, 2) for end in range(100, 3001, 100)]
+    text = "\n".join(stats.ablation_lines(runs, curves))
+    assert "episodes 1001-2000" in text
+    assert "| MADDPG (fig4_spread runs, same episodes) | 2 | -9.00 +/- 0.00 |" in text
+    assert "| MADDPG-PS --alpha 1.0 | 3 | -13.00 +/- 1.00 | -2.00 [" in text
