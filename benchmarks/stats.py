@@ -184,6 +184,19 @@ def main() -> None:
                 lines.append(f"| {label} | {len(runs)} | {class_name} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
                              f"{statistics.mean(evaluation):.2f} +/- {sd(evaluation):.2f} | "
                              f"{statistics.mean(seconds):.1f} +/- {sd(seconds):.1f} |")
+        metrics = sorted({k for r in rows if r["experiment"] == experiment for k, v in r.items()
+                          if k.startswith("eval_") and not k.startswith("eval_return_") and v != ""})
+        if metrics:
+            lines += ["", "Task metrics of the noise-free evaluation (100 episodes per seed; mean +/- std over seeds):", "",
+                      "| label | " + " | ".join(m[len("eval_"):] for m in metrics) + " |",
+                      "| --- |" + " --- |" * len(metrics)]
+            for label in labels:
+                cells = []
+                for metric in metrics:
+                    values = [float(r[metric]) for r in groups[(experiment, label)] if r.get(metric)]
+                    cells.append(f"{statistics.mean(values):.3f} +/- {statistics.stdev(values) if len(values) > 1 else 0.0:.3f}"
+                                 if values else "")
+                lines.append(f"| {label} | " + " | ".join(cells) + " |")
         if {"MADDPG", "MADDPG-PS"} <= set(labels):
             maddpg, ps = groups[(experiment, "MADDPG")], groups[(experiment, "MADDPG-PS")]
             lines += ["", "MADDPG-PS minus MADDPG (Welch's t test over seeds):", "",
@@ -196,6 +209,13 @@ def main() -> None:
                         w = welch(a, b)
                         lines.append(f"| {name} | {w['diff']:+.2f} | [{w['low']:+.2f}, {w['high']:+.2f}] | "
                                      f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |")
+            for metric in metrics:
+                a = [float(r[metric]) for r in maddpg if r.get(metric)]
+                b = [float(r[metric]) for r in ps if r.get(metric)]
+                if len(a) > 1 and len(b) > 1:
+                    w = welch(a, b)
+                    lines.append(f"| evaluation {metric[len('eval_'):]} | {w['diff']:+.3f} | [{w['low']:+.3f}, {w['high']:+.3f}] | "
+                                 f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |")
             by_seed_m = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in maddpg}
             ratios = [float(r["seconds_per_1000_episodes"]) / by_seed_m[r["seed"]] for r in ps if r["seed"] in by_seed_m]
             if ratios:
