@@ -89,10 +89,10 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         runs = matrix.setdefault("time_n", [])
         env_args = ("--env", "simple_spread", "--n-agents", str(agents))
         for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
-            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1500),
+            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1000),
                             label, {"n_agents": agents}))
-    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return), 5000
-    # episodes (half of fig4_spread, to fit the budget), against the defaults at the same budget;
+    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return), 3000
+    # episodes (3/10 of fig4_spread, to fit the budget), against the defaults at the same budget;
     # MADDPG's reference is fig4_spread's MADDPG over the same episodes (its runs do not depend on
     # the budget, unlike MADDPG-PS's linear schedule)
     ablation = [
@@ -106,13 +106,14 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         [*PS_DEFAULT, "--share-noise", "0.01"],
         [*PS_DEFAULT, "--share-schedule", "constant"],
     ]
-    for flags in ablation:
-        runs = matrix.setdefault("ablation", [])
-        changed = flags[len(PS_DEFAULT):] if flags[:len(PS_DEFAULT)] == PS_DEFAULT else flags
-        label = "MADDPG-PS " + (" ".join(changed) if changed else "defaults")
-        for seed in seeds[:3]:
+    # seed by seed, so that a sweep stopped part way has every configuration at the same seeds
+    for seed in seeds[:3]:
+        for flags in ablation:
+            runs = matrix.setdefault("ablation", [])
+            changed = flags[len(PS_DEFAULT):] if flags[:len(PS_DEFAULT)] == PS_DEFAULT else flags
+            label = "MADDPG-PS " + (" ".join(changed) if changed else "defaults")
             runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), tuple(flags),
-                            seed, n(5000), label, {"n_agents": 3}))
+                            seed, n(3000), label, {"n_agents": 3}))
     return matrix
 
 
