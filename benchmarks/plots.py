@@ -196,7 +196,7 @@ def plot_ablation() -> None:
         return
     episodes = int(runs[0]["episodes"])
     labels = list(dict.fromkeys(r["label"] for r in runs))
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(labels) + 1.5))
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(labels) + 1.8))
     for k, label in enumerate(labels):
         values = [float(r["final_return_agent"]) for r in runs if r["label"] == label]
         ax.plot(values, [k] * len(values), ".", color=COLORS["MADDPG-PS"], markersize=7)
@@ -211,8 +211,8 @@ def plot_ablation() -> None:
                    label=f"MADDPG, same episodes ({len(maddpg)} seeds of fig4_spread)")
     ax.set_yticks(range(len(labels)), [label.replace("MADDPG-PS ", "") for label in labels], fontsize=8)
     ax.invert_yaxis()
-    ax.set_xlabel(f"final return per agent, episodes {episodes - 999}-{episodes} (dots: seeds; bar: mean)")
-    ax.set_title("MADDPG-PS ablation, simple_spread N=3 (flags changed from the defaults)", fontsize=10)
+    ax.set_xlabel(f"return per agent, episodes {episodes - 999}-{episodes} (dots: seeds, bar: mean)")
+    ax.set_title("MADDPG-PS ablation, simple_spread N=3", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     out = os.path.join(RESULTS, "ablation.png")

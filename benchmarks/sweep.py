@@ -14,7 +14,7 @@ Runs live in benchmarks/sweeps/runs/<run id>/ (not committed; `collect` gathers 
 `collect` writes benchmarks/results/:
   runs.csv     one row per run: its configuration, timings and final return per class
   curves.csv   mean episode return per class over blocks of `--block` episodes, per run
-  scalars.csv  the TensorBoard scalars of every run (run, tag, step, value)
+  scalars.csv.gz  the TensorBoard scalars of every run (run, tag, step, value), gzipped
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import glob
+import gzip
 import json
 import os
 import shutil
@@ -246,11 +247,13 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
                 for tag in accumulator.Tags()["scalars"]:
                     for event in accumulator.Scalars(tag):
                         scalar_rows.append({"run_id": run.run_id, "tag": tag, "step": event.step, "value": event.value})
-    for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv", scalar_rows)):
+    # scalars.csv is gzipped: 30 MB as text for the whole matrix (pandas.read_csv reads it as is)
+    for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv.gz", scalar_rows)):
         if not rows:
             continue
         fields = list(dict.fromkeys(k for row in rows for k in row))
-        with open(os.path.join(RESULTS_DIR, name), "w", newline="") as f:
+        opener = gzip.open if name.endswith(".gz") else open
+        with opener(os.path.join(RESULTS_DIR, name), "wt", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(rows)
