@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import stats  # noqa: E402  (the same ratios, windows and references as the tables in stats.md)
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 PAPER_WHOLE_RUN_RATIO = {2: 1 - 0.058, 3: 1 - 0.135, 4: 1 - 0.199, 5: 1 - 0.22}
@@ -131,10 +132,7 @@ def plot_time_bars(experiments: list[tuple[str, str, float]], out_name: str, tit
     left.set_title("whole run")
     left.legend(fontsize=8)
     for k, (experiment, _, paper) in enumerate(present):
-        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
-                  if r["experiment"] == experiment and r["label"] == "MADDPG"}
-        ratios = [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
-                  if r["experiment"] == experiment and r["label"] == "MADDPG-PS" and r["seed"] in maddpg]
+        ratios = stats.time_ratios(rows, experiment)
         right.plot([k] * len(ratios), ratios, ".", color=COLORS["MADDPG-PS"], markersize=6,
                    label="per seed" if k == 0 else None)
         right.plot([k - 0.25, k + 0.25], [np.median(ratios)] * 2, "-", color=COLORS["MADDPG-PS"], linewidth=2,
@@ -188,8 +186,6 @@ def plot_time_n() -> None:
 
 
 def plot_ablation() -> None:
-    import stats  # the same window and reference as the table in stats.md
-
     runs = [r for r in read_csv("runs.csv") if r["experiment"] == "ablation"]
     if not runs:
         print("skip ablation.png: no ablation runs in runs.csv")
@@ -201,11 +197,7 @@ def plot_ablation() -> None:
         values = [float(r["final_return_agent"]) for r in runs if r["label"] == label]
         ax.plot(values, [k] * len(values), ".", color=COLORS["MADDPG-PS"], markersize=7)
         ax.plot([np.mean(values)] * 2, [k - 0.3, k + 0.3], "-", color=COLORS["MADDPG-PS"], linewidth=2)
-    blocks: dict[str, dict[int, float]] = defaultdict(dict)
-    for c in read_csv("curves.csv"):
-        if c["experiment"] == "fig4_spread" and c["label"] == "MADDPG" and c["class"] == "agent":
-            blocks[c["seed"]][int(c["episode"])] = float(c["return"])
-    maddpg = [stats.window_mean(b, episodes - 1000, episodes) for b in blocks.values() if max(b) >= episodes]
+    maddpg = stats.maddpg_window_returns(read_csv("curves.csv"), episodes)
     if maddpg:
         ax.axvline(np.mean(maddpg), color=COLORS["MADDPG"], linestyle="--",
                    label=f"MADDPG, same episodes ({len(maddpg)} seeds of fig4_spread)")

@@ -69,6 +69,24 @@ def window_mean(blocks: dict[int, float], first: int, last: int) -> float:
     return statistics.mean(inside)
 
 
+def maddpg_window_returns(curves: list[dict], episodes: int) -> list[float]:
+    """Per seed, fig4_spread MADDPG's mean return per agent over episodes episodes-999..episodes
+    (the ablation's MADDPG reference: a MADDPG run does not depend on its budget)."""
+    blocks: dict[str, dict[int, float]] = defaultdict(dict)
+    for c in curves:
+        if c["experiment"] == "fig4_spread" and c["label"] == "MADDPG" and c["class"] == "agent":
+            blocks[c["seed"]][int(c["episode"])] = float(c["return"])
+    return [window_mean(b, episodes - 1000, episodes) for b in blocks.values() if max(b) >= episodes]
+
+
+def time_ratios(rows: list[dict], experiment: str) -> list[float]:
+    """Whole-run seconds per 1000 episodes, MADDPG-PS over MADDPG of the same seed."""
+    maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
+              if r["experiment"] == experiment and r["label"] == "MADDPG"}
+    return [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
+            if r["experiment"] == experiment and r["label"] == "MADDPG-PS" and r["seed"] in maddpg]
+
+
 def fmt_welch(a: list[float], b: list[float]) -> str:
     if len(a) < 2 or len(b) < 2:
         return "n/a (needs 2 seeds each)"
@@ -89,7 +107,7 @@ def time_ratio_lines(rows: list[dict]) -> list[str]:
                   if r["experiment"] == experiment and r["label"] == "MADDPG"}
         ps = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
               if r["experiment"] == experiment and r["label"] == "MADDPG-PS"}
-        ratios = [ps[seed] / maddpg[seed] for seed in ps if seed in maddpg]
+        ratios = time_ratios(rows, experiment)
         if ratios:
             lines.append(f"| {experiment} | {len(ratios)} | {statistics.median(maddpg.values()):.1f} | "
                          f"{statistics.median(ps.values()):.1f} | {statistics.median(ratios):.3f} "
@@ -140,11 +158,7 @@ def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
         return []
     episodes = int(runs[0]["episodes"])
     final = lambda label: [float(r["final_return_agent"]) for r in runs if r["label"] == label]  # noqa: E731
-    blocks: dict[str, dict[int, float]] = defaultdict(dict)
-    for c in curves:
-        if c["experiment"] == "fig4_spread" and c["label"] == "MADDPG" and c["class"] == "agent":
-            blocks[c["seed"]][int(c["episode"])] = float(c["return"])
-    maddpg = [window_mean(b, episodes - 1000, episodes) for b in blocks.values() if max(b) >= episodes]
+    maddpg = maddpg_window_returns(curves, episodes)
     defaults = final("MADDPG-PS defaults")
     lines = [f"## ablation: final return per agent (episodes {episodes - 999}-{episodes}), simple_spread N=3", "",
              "| configuration | seeds | final return (mean +/- std) | minus MADDPG-PS defaults [95%], Welch | minus MADDPG [95%], Welch |",
@@ -221,8 +235,7 @@ def main() -> None:
                     w = welch(a, b)
                     lines.append(f"| evaluation {metric[len('eval_'):]} | {w['diff']:+.3f} | [{w['low']:+.3f}, {w['high']:+.3f}] | "
                                  f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |")
-            by_seed_m = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in maddpg}
-            ratios = [float(r["seconds_per_1000_episodes"]) / by_seed_m[r["seed"]] for r in ps if r["seed"] in by_seed_m]
+            ratios = time_ratios(rows, experiment)
             if ratios:
                 paper = PAPER_TIME_SAVING.get(experiment)
                 lines += ["", f"Time per 1000 episodes, MADDPG-PS / MADDPG, per seed: median {statistics.median(ratios):.3f}, "
