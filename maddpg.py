@@ -30,8 +30,8 @@ import random
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass
-from typing import Any, Optional
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Literal, Optional
 
 import numpy as np
 import torch
@@ -43,7 +43,7 @@ import mpe_utils
 from mpe_utils import ConfigError
 
 ALGORITHM = "maddpg"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
 
 
 @dataclass
@@ -94,6 +94,10 @@ class Args:
     """collect_treasure: number of treasures (default 6)"""
     max_cycles: int = 25
     """episode length in environment steps (openai/maddpg: max_episode_len 25)"""
+    reward: Literal["env", "team"] = "env"
+    """env: mpe2's rewards; team: every agent receives the original environments' shared reward, the sum of all agents' rewards (openai/multiagent-particle-envs, scenarios with world.collaborative: simple_spread, simple_reference, simple_speaker_listener; D6)"""
+    agent_id: bool = False
+    """if toggled, each agent's observation gets a one-hot of its index within its class appended (beyond both papers: Gupta et al. 2017; Terry et al. 2020; D7)"""
 
     # Algorithm
     total_episodes: int = 60000
@@ -156,6 +160,8 @@ def validate_args(args: Args) -> None:
             raise ConfigError(message)
 
     mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
+    if args.reward == "team":
+        mpe_utils.check_team_reward(args.env)
     need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
     need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
     need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
@@ -188,6 +194,33 @@ def validate_args(args: Args) -> None:
             import wandb  # noqa: F401
         except ImportError:
             raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
+
+
+def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.ndarray]:
+    """DEVIATION D7 (--agent-id): per agent, the one-hot of its index within its class, which is
+    appended to its observation so that agents with the same (or shared) networks can still act
+    differently on the same observation."""
+    features = [np.zeros(0, dtype=np.float32)] * n_agents
+    for indices in classes.values():
+        for position, i in enumerate(indices):
+            features[i] = np.eye(len(indices), dtype=np.float32)[position]
+    return features
+
+
+def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
+    """Every agent's observation, concatenated in agent order (with its one-hot under --agent-id)."""
+    if id_features is None:
+        return np.concatenate([obs_dict[name] for name in names])
+    return np.concatenate([part for name, feature in zip(names, id_features) for part in (obs_dict[name], feature)])
+
+
+def received_rewards(reward_dict: dict[str, float], names: list[str], reward: str, env_id: str, env: Any) -> np.ndarray:
+    """[L6] The rewards the agents learn from: mpe2's, or under --reward team the original's shared
+    reward, the same for every agent (DEVIATION D6)."""
+    rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+    if reward == "team":
+        rewards[:] = mpe_utils.team_reward(env_id, env, np.array([reward_dict[name] for name in names]))
+    return rewards
 
 
 # ---------------------------------------------------------------------------- networks
@@ -462,8 +495,10 @@ def load_checkpoint(path: str) -> dict[str, Any]:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # a truncated or foreign file: say so in one line
         raise ConfigError(f"{path!r} is not a readable checkpoint ({type(error).__name__})")
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT or "actor" not in checkpoint:
+    if not isinstance(checkpoint, dict) or "actor" not in checkpoint or not isinstance(checkpoint.get("format"), int):
         raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
+    if checkpoint["format"] != CHECKPOINT_FORMAT:
+        raise ConfigError(f"{path!r} has checkpoint format {checkpoint['format']}; this version reads format {CHECKPOINT_FORMAT}")
     return checkpoint
 
 
@@ -475,7 +510,8 @@ def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[i
 
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
-             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
+             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None,
+             reward: str = "env", id_features: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
     """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
     softmax(logits) per action part, without Gumbel noise.
     env must be built with benchmark_data=True where the scenario has task metrics."""
@@ -493,10 +529,10 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
         for _ in range(max_cycles):
             if frames is not None and episode == 0:
                 frames.append(env.render())
-            joint_action = act_joint(weights, np.concatenate([obs[name] for name in names]), layouts, None)
+            joint_action = act_joint(weights, joint_observation(obs, names, id_features), layouts, None)
             obs, rewards, terminations, truncations, infos = env.step(
                 {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-            returns[episode] += [rewards[name] for name in names]
+            returns[episode] += received_rewards(rewards, names, reward, env_id, env)
             for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
                 episode_metrics[key] = episode_metrics.get(key, 0.0) + value
             if any(terminations.values()) or any(truncations.values()):
@@ -570,6 +606,10 @@ if __name__ == "__main__":
     names = [spec.name for spec in specs]
     n_agents = len(specs)
     classes = mpe_utils.agent_classes(specs)
+    # D7: under --agent-id the networks see every observation with its one-hot appended
+    id_features = agent_id_features(classes, n_agents) if args.agent_id else None
+    if id_features is not None:
+        specs = [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, id_features)]
     obs_dims = [spec.obs_dim for spec in specs]
     action_dims = [spec.action_dim for spec in specs]
     action_parts = [spec.action_parts for spec in specs]
@@ -611,7 +651,8 @@ if __name__ == "__main__":
                                       render_mode="rgb_array" if args.capture_video else None,
                                       benchmark_data=mpe_utils.task_metrics_supported(args.env))
         frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames)
+        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames,
+                          args.reward, id_features)
         run_dir = os.path.dirname(os.path.abspath(args.evaluate))
         print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
         for class_name, value in result["return_per_class"].items():
@@ -638,6 +679,8 @@ if __name__ == "__main__":
     global_step, episode, wall_seconds, policy_evolution_seconds = 0, 0, 0.0, 0.0
     episode_returns: list[np.ndarray] = []
     episode_end_steps: list[int] = []
+    episode_elapsed: list[float] = []  # training seconds at each episode's end
+    policy_evolutions = 0
     if args.resume:
         run_dir = os.path.dirname(os.path.abspath(args.resume))
         run_name = checkpoint["run_name"]
@@ -646,6 +689,8 @@ if __name__ == "__main__":
         wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
         episode_returns = list(checkpoint["episode_returns"].numpy())
         episode_end_steps = checkpoint["episode_end_steps"].tolist()
+        episode_elapsed = checkpoint["episode_elapsed"].tolist()
+        policy_evolutions = checkpoint["policy_evolutions"]
         action_rng.bit_generator.state = checkpoint["rng"]["action"]
         minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -689,6 +734,7 @@ if __name__ == "__main__":
             "policy_evolution_seconds": policy_evolution_seconds,
             "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
             "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
+            "episode_elapsed": torch.tensor(episode_elapsed, dtype=torch.float64), "policy_evolutions": policy_evolutions,
             "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
                     "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state,
                     "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
@@ -699,12 +745,14 @@ if __name__ == "__main__":
         return path
 
     def write_returns_csv() -> None:
-        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means)."""
+        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means), with the
+        training seconds at its end (wall_seconds' clock), for curves against time."""
         def write(tmp: str) -> None:
             with open(tmp, "w") as f:
-                f.write(",".join(["episode", "env_step", *names]) + "\n")
-                for number, (end_step, returns) in enumerate(zip(episode_end_steps, episode_returns), start=1):
-                    f.write(f"{number},{end_step}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
+                f.write(",".join(["episode", "env_step", "elapsed_seconds", *names]) + "\n")
+                for number, (end_step, elapsed, returns) in enumerate(
+                        zip(episode_end_steps, episode_elapsed, episode_returns), start=1):
+                    f.write(f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
         atomic_write_bytes(os.path.join(run_dir, "returns.csv"), write)
 
     def summary(status: str) -> dict[str, Any]:
@@ -715,7 +763,7 @@ if __name__ == "__main__":
             "env_config": env_config, "agent_classes": classes,
             "episodes": episode, "env_steps": global_step, "wall_seconds": wall_seconds,
             "seconds_per_1000_episodes": wall_seconds / max(episode, 1) * 1000,
-            "policy_evolution_seconds": policy_evolution_seconds,
+            "policy_evolution_seconds": policy_evolution_seconds, "policy_evolutions": policy_evolutions,
             "final_return_episodes": len(returns),
             "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in classes.items()},
@@ -754,7 +802,7 @@ if __name__ == "__main__":
     last_return_log_step, last_return_log_episode = global_step, episode
     try:
         while episode < args.total_episodes:  # [L1]
-            obs = np.concatenate([obs_dict[name] for name in names])
+            obs = joint_observation(obs_dict, names, id_features)
             episode_return = np.zeros(n_agents)
             for step in range(args.max_cycles):  # [L4]
                 # [L5] a_i = Gumbel-Softmax sample of mu_i(o_i)
@@ -762,8 +810,8 @@ if __name__ == "__main__":
                 # [L6]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
                     {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-                next_obs = np.concatenate([next_obs_dict[name] for name in names])
-                rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+                next_obs = joint_observation(next_obs_dict, names, id_features)
+                rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
                 # done was always False); no scenario here terminates, so this changes nothing
                 terminated = any(terminations.values())
@@ -774,6 +822,7 @@ if __name__ == "__main__":
                 global_step += 1
 
                 if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
+                    policy_evolutions += 1
                     update_start = time.perf_counter()
                     losses = {}
                     for i in range(n_agents):  # [L9]
@@ -803,6 +852,7 @@ if __name__ == "__main__":
             episode += 1
             episode_returns.append(episode_return)
             episode_end_steps.append(global_step)
+            episode_elapsed.append(wall_seconds + time.perf_counter() - segment_start)
             if global_step - last_return_log_step >= args.log_every:
                 # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
                 recent = np.array(episode_returns[-(episode - last_return_log_episode):])
@@ -850,7 +900,7 @@ if __name__ == "__main__":
                                       benchmark_data=mpe_utils.task_metrics_supported(args.env))
         frames = [] if args.capture_video else None
         result["evaluation"] = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed + 10_000,
-                                        args.env, args.max_cycles, frames)
+                                        args.env, args.max_cycles, frames, args.reward, id_features)
         for class_name, value in result["evaluation"]["return_per_class"].items():
             writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, global_step)
         if frames:

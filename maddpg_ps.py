@@ -58,8 +58,8 @@ import random
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass
-from typing import Any, Literal, Optional
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Callable, Literal, Optional
 
 import numpy as np
 import torch
@@ -71,7 +71,7 @@ import mpe_utils
 from mpe_utils import ConfigError
 
 ALGORITHM = "maddpg_ps"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
 
 
 @dataclass
@@ -122,6 +122,10 @@ class Args:
     """collect_treasure: number of treasures (default 6)"""
     max_cycles: int = 25
     """episode length in environment steps (openai/maddpg: max_episode_len 25)"""
+    reward: Literal["env", "team"] = "env"
+    """env: mpe2's rewards; team: every agent receives the original environments' shared reward, the sum of all agents' rewards (openai/multiagent-particle-envs, scenarios with world.collaborative: simple_spread, simple_reference, simple_speaker_listener; D6)"""
+    agent_id: bool = False
+    """if toggled, each agent's observation gets a one-hot of its index within its class appended (beyond both papers: Gupta et al. 2017; Terry et al. 2020; D7)"""
 
     # Algorithm
     total_episodes: int = 60000
@@ -165,6 +169,10 @@ class Args:
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
     """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
+    critic_slots: Literal["sender", "aligned"] = "sender"
+    """a shared critic as sent (sender; the paper) or with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8)"""
+    share_optimizer_state: bool = False
+    """if toggled, receivers' Adam moments are shared like their parameters (beyond the paper; I6: off, each keeps its own)"""
 
     # Progress, logging, checkpoints, evaluation
     print_every: int = 500
@@ -204,6 +212,8 @@ def validate_args(args: Args) -> None:
             raise ConfigError(message)
 
     mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
+    if args.reward == "team":
+        mpe_utils.check_team_reward(args.env)
     need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
     need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
     need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
@@ -249,6 +259,33 @@ def validate_args(args: Args) -> None:
             import wandb  # noqa: F401
         except ImportError:
             raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
+
+
+def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.ndarray]:
+    """DEVIATION D7 (--agent-id): per agent, the one-hot of its index within its class, which is
+    appended to its observation so that agents with the same (or shared) networks can still act
+    differently on the same observation."""
+    features = [np.zeros(0, dtype=np.float32)] * n_agents
+    for indices in classes.values():
+        for position, i in enumerate(indices):
+            features[i] = np.eye(len(indices), dtype=np.float32)[position]
+    return features
+
+
+def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
+    """Every agent's observation, concatenated in agent order (with its one-hot under --agent-id)."""
+    if id_features is None:
+        return np.concatenate([obs_dict[name] for name in names])
+    return np.concatenate([part for name, feature in zip(names, id_features) for part in (obs_dict[name], feature)])
+
+
+def received_rewards(reward_dict: dict[str, float], names: list[str], reward: str, env_id: str, env: Any) -> np.ndarray:
+    """[L6] The rewards the agents learn from: mpe2's, or under --reward team the original's shared
+    reward, the same for every agent (DEVIATION D6)."""
+    rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+    if reward == "team":
+        rewards[:] = mpe_utils.team_reward(env_id, env, np.array([reward_dict[name] for name in names]))
+    return rewards
 
 
 # ---------------------------------------------------------------------------- networks
@@ -367,35 +404,90 @@ def share_interval(progress: float, start: int, end: int, schedule: str, fractio
     return int(round(start + (end - start) * min(progress / fraction, 1.0)))
 
 
-def shares_due(steps_since_last_share: Optional[int], interval: int) -> int:
-    """[Alg1 L12] How many shares fall due at a policy evolution (I3, I4): one if the class never
-    shared; else one per `interval` environment steps since its last share, so an interval shorter
-    than the evolutions' spacing shares several times (nothing else moves the parameters in between)."""
+def shares_due(steps_since_last_share: Optional[int], carried_steps: int, interval: int) -> tuple[int, int]:
+    """[Alg1 L12] How many shares fall due at a policy evolution, and the environment steps carried
+    on to the next (I3, I4). One if the class never shared; else one per `interval` steps in the
+    steps since its last share plus those carried from before it, and the remainder is carried on.
+    So every interval is kept on average: 75 gives 4 shares in 3 evolutions 100 steps apart, 150 one
+    every 150 steps, 50 two per evolution (nothing moves the parameters between evolutions)."""
     if steps_since_last_share is None:
-        return 1
-    return steps_since_last_share // interval
+        return 1, 0
+    credit = steps_since_last_share + carried_steps
+    return credit // interval, credit % interval
+
+
+def aligned_critic_columns(n_inputs: int, obs_slices: list[slice], action_slices: list[slice],
+                           sender: int, receiver: int) -> torch.Tensor:
+    """I8, --critic-slots aligned: the order of a critic's input columns that makes the sender's
+    first layer read the receiver's slot where it read its own. The joint input is every agent's
+    observation, then every action; the sender's and the receiver's observation blocks trade
+    places, and so do their action blocks (the agents' blocks have equal sizes within a class).
+    Then W[:, columns] applied to (x, a) is W applied to (x, a) with the two agents swapped."""
+    columns = torch.arange(n_inputs)
+    n_obs = obs_slices[-1].stop
+    for slices, offset in ((obs_slices, 0), (action_slices, n_obs)):
+        mine = columns[offset + slices[sender].start:offset + slices[sender].stop].clone()
+        theirs = columns[offset + slices[receiver].start:offset + slices[receiver].stop].clone()
+        columns[offset + slices[sender].start:offset + slices[sender].stop] = theirs
+        columns[offset + slices[receiver].start:offset + slices[receiver].stop] = mine
+    return columns
 
 
 @torch.no_grad()
 def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
-                        share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator) -> None:
+                        share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
+                        critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
+                        optimizers: Optional[dict[str, list[torch.optim.Optimizer]]] = None) -> None:
     """[Alg1 L13]-[Alg1 L15] Soft sharing from the updated agent i to every other agent k of its
     class: theta_k <- alpha * theta_i + (1 - alpha) * theta_k (I1), for each network in share_nets
     (I2). With noise_std > 0 what is transmitted is theta_i + eps, eps ~ N(0, noise_std^2) drawn
     for each k (the paper's future work), so that k moves to alpha * (theta_i + eps) + (1 - alpha)
-    * theta_k. Optimizer states are left as they are (I6)."""
+    * theta_k. Optimizer states are left as they are (I6), unless `optimizers` is given: then each
+    receiver's Adam moments move the same way, m_k <- alpha m_i + (1 - alpha) m_k (likewise v), and
+    it takes the sender's step count. critic_columns(i, k), where given (I8 aligned), reorders the
+    first-layer columns of a shared critic (and of its moments) before they are sent to k."""
     for kind in share_nets:
         received, sent = [], []
         for k in indices:
-            if k != source:
-                received += list(networks[kind][k].parameters())
-                sent += list(networks[kind][source].parameters())
+            if k == source:
+                continue
+            receiving, sending = list(networks[kind][k].parameters()), list(networks[kind][source].parameters())
+            columns = critic_columns(source, k) if critic_columns is not None and kind.endswith("critic") else None
+            if optimizers is not None and kind in optimizers:
+                share_adam_moments_(optimizers[kind][k], receiving, optimizers[kind][source], sending, alpha, columns)
+            if columns is not None:
+                sending = [sending[0][:, columns], *sending[1:]]  # the first Linear's weight
+            received += receiving
+            sent += sending
         if noise_std > 0:
             sent = [param + torch.from_numpy(rng.standard_normal(param.shape, dtype=np.float32) * noise_std).to(param.device)
                     for param in sent]
         # received <- received + alpha * (sent - received), all tensors in one call; lerp at
         # weight 1 is an exact copy and at 0 no change
         torch._foreach_lerp_(received, sent, alpha)
+
+
+@torch.no_grad()
+def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[torch.Tensor],
+                        sender: torch.optim.Optimizer, sender_params: list[torch.Tensor], alpha: float,
+                        first_columns: Optional[torch.Tensor]) -> None:
+    """I6, --share-optimizer-state: the receiver's Adam moments of each parameter move toward the
+    sender's like the parameter itself, and the receiver takes the sender's step count. A receiver
+    that never stepped starts from the sender's state."""
+    for position, (param_k, param_i) in enumerate(zip(receiver_params, sender_params)):
+        if param_i not in sender.state:
+            continue
+        state_i = dict(sender.state[param_i])
+        if position == 0 and first_columns is not None:
+            state_i["exp_avg"], state_i["exp_avg_sq"] = (state_i["exp_avg"][:, first_columns],
+                                                         state_i["exp_avg_sq"][:, first_columns])
+        if param_k not in receiver.state:
+            receiver.state[param_k] = {key: value.clone() for key, value in state_i.items()}
+            continue
+        state_k = receiver.state[param_k]
+        state_k["exp_avg"].lerp_(state_i["exp_avg"], alpha)
+        state_k["exp_avg_sq"].lerp_(state_i["exp_avg_sq"], alpha)
+        state_k["step"].copy_(state_i["step"])
 
 
 @torch.no_grad()
@@ -582,8 +674,10 @@ def load_checkpoint(path: str) -> dict[str, Any]:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # a truncated or foreign file: say so in one line
         raise ConfigError(f"{path!r} is not a readable checkpoint ({type(error).__name__})")
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT or "actor" not in checkpoint:
+    if not isinstance(checkpoint, dict) or "actor" not in checkpoint or not isinstance(checkpoint.get("format"), int):
         raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
+    if checkpoint["format"] != CHECKPOINT_FORMAT:
+        raise ConfigError(f"{path!r} has checkpoint format {checkpoint['format']}; this version reads format {CHECKPOINT_FORMAT}")
     return checkpoint
 
 
@@ -595,7 +689,8 @@ def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[i
 
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
-             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
+             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None,
+             reward: str = "env", id_features: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
     """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
     softmax(logits) per action part, without Gumbel noise.
     env must be built with benchmark_data=True where the scenario has task metrics."""
@@ -613,10 +708,10 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
         for _ in range(max_cycles):
             if frames is not None and episode == 0:
                 frames.append(env.render())
-            joint_action = act_joint(weights, np.concatenate([obs[name] for name in names]), layouts, None)
+            joint_action = act_joint(weights, joint_observation(obs, names, id_features), layouts, None)
             obs, rewards, terminations, truncations, infos = env.step(
                 {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-            returns[episode] += [rewards[name] for name in names]
+            returns[episode] += received_rewards(rewards, names, reward, env_id, env)
             for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
                 episode_metrics[key] = episode_metrics.get(key, 0.0) + value
             if any(terminations.values()) or any(truncations.values()):
@@ -690,6 +785,10 @@ if __name__ == "__main__":
     names = [spec.name for spec in specs]
     n_agents = len(specs)
     classes = mpe_utils.agent_classes(specs)
+    # D7: under --agent-id the networks see every observation with its one-hot appended
+    id_features = agent_id_features(classes, n_agents) if args.agent_id else None
+    if id_features is not None:
+        specs = [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, id_features)]
     try:
         sharing_classes = resolve_ps_classes(args.ps_classes, classes, args.env)
     except ConfigError as error:
@@ -714,6 +813,10 @@ if __name__ == "__main__":
     actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
     critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
     networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
+    critic_columns = None  # I8: the columns a shared critic is sent with under --critic-slots aligned
+    if args.critic_slots == "aligned":
+        def critic_columns(sender: int, receiver: int) -> torch.Tensor:
+            return aligned_critic_columns(sum(obs_dims) + sum(action_dims), obs_slices, action_slices, sender, receiver)
     optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
 
     def load_networks(state: dict[str, Any], with_optimizers: bool) -> None:
@@ -735,7 +838,8 @@ if __name__ == "__main__":
                                       render_mode="rgb_array" if args.capture_video else None,
                                       benchmark_data=mpe_utils.task_metrics_supported(args.env))
         frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames)
+        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames,
+                          args.reward, id_features)
         run_dir = os.path.dirname(os.path.abspath(args.evaluate))
         print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
         for class_name, value in result["return_per_class"].items():
@@ -763,10 +867,14 @@ if __name__ == "__main__":
     # of the run's randomness does not depend on them
     share_rng = np.random.default_rng([args.seed, 2])
     last_share_step: dict[str, int] = {}
+    share_credit: dict[str, int] = {}  # environment steps carried to the next share (shares_due)
+    shares = {class_name: 0 for class_name in sharing_classes if len(classes[class_name]) > 1}
     schedule_episodes = args.share_schedule_fraction * args.total_episodes  # I4: fixed when the run starts
     global_step, episode, wall_seconds, policy_evolution_seconds, sharing_seconds = 0, 0, 0.0, 0.0, 0.0
     episode_returns: list[np.ndarray] = []
     episode_end_steps: list[int] = []
+    episode_elapsed: list[float] = []  # training seconds at each episode's end
+    policy_evolutions = 0
     if args.resume:
         run_dir = os.path.dirname(os.path.abspath(args.resume))
         run_name = checkpoint["run_name"]
@@ -774,10 +882,13 @@ if __name__ == "__main__":
         global_step, episode = checkpoint["global_step"], checkpoint["episode"]
         wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
         sharing_seconds, last_share_step = checkpoint["sharing_seconds"], checkpoint["last_share_step"]
+        share_credit, shares = checkpoint["share_credit"], checkpoint["shares"]
         schedule_episodes = checkpoint["schedule_episodes"]  # a larger --total-episodes does not stretch it
         share_rng.bit_generator.state = checkpoint["rng"]["share"]
         episode_returns = list(checkpoint["episode_returns"].numpy())
         episode_end_steps = checkpoint["episode_end_steps"].tolist()
+        episode_elapsed = checkpoint["episode_elapsed"].tolist()
+        policy_evolutions = checkpoint["policy_evolutions"]
         action_rng.bit_generator.state = checkpoint["rng"]["action"]
         minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -820,8 +931,10 @@ if __name__ == "__main__":
             "global_step": global_step, "episode": episode, "wall_seconds": wall_seconds,
             "policy_evolution_seconds": policy_evolution_seconds,
             "sharing_seconds": sharing_seconds, "last_share_step": last_share_step, "schedule_episodes": schedule_episodes,
+            "share_credit": share_credit, "shares": shares,
             "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
             "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
+            "episode_elapsed": torch.tensor(episode_elapsed, dtype=torch.float64), "policy_evolutions": policy_evolutions,
             "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
                     "share": share_rng.bit_generator.state,
                     "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state,
@@ -833,12 +946,14 @@ if __name__ == "__main__":
         return path
 
     def write_returns_csv() -> None:
-        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means)."""
+        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means), with the
+        training seconds at its end (wall_seconds' clock), for curves against time."""
         def write(tmp: str) -> None:
             with open(tmp, "w") as f:
-                f.write(",".join(["episode", "env_step", *names]) + "\n")
-                for number, (end_step, returns) in enumerate(zip(episode_end_steps, episode_returns), start=1):
-                    f.write(f"{number},{end_step}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
+                f.write(",".join(["episode", "env_step", "elapsed_seconds", *names]) + "\n")
+                for number, (end_step, elapsed, returns) in enumerate(
+                        zip(episode_end_steps, episode_elapsed, episode_returns), start=1):
+                    f.write(f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
         atomic_write_bytes(os.path.join(run_dir, "returns.csv"), write)
 
     def summary(status: str) -> dict[str, Any]:
@@ -851,11 +966,13 @@ if __name__ == "__main__":
             "seconds_per_1000_episodes": wall_seconds / max(episode, 1) * 1000,
             "policy_evolution_seconds": policy_evolution_seconds,
             "sharing_seconds": sharing_seconds,  # part of policy_evolution_seconds
+            "policy_evolutions": policy_evolutions, "shares": shares,
             "sharing": {"ps_classes": sharing_classes, "share_every": args.share_every, "alpha": args.alpha,
                         "share_nets": list(args.share_nets), "share_schedule": args.share_schedule,
                         "share_every_end": args.share_every_end,
                         "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
-                        "share_step": "environment steps (I3)",
+                        "share_step": "environment steps (I3)", "critic_slots": args.critic_slots,
+                        "share_optimizer_state": args.share_optimizer_state,
                         "schedule_episodes": schedule_episodes,
                         "final_share_interval": share_interval(episode / schedule_episodes, args.share_every,
                                                                args.share_every_end, args.share_schedule, 1.0)},
@@ -898,7 +1015,7 @@ if __name__ == "__main__":
     last_return_log_step, last_return_log_episode = global_step, episode
     try:
         while episode < args.total_episodes:  # [L1] [Alg1 L2]
-            obs = np.concatenate([obs_dict[name] for name in names])
+            obs = joint_observation(obs_dict, names, id_features)
             episode_return = np.zeros(n_agents)
             for step in range(args.max_cycles):  # [L4] [Alg1 L3]
                 # [L5] [Alg1 L4] a_i = Gumbel-Softmax sample of mu_i(o_i)
@@ -906,8 +1023,8 @@ if __name__ == "__main__":
                 # [L6] [Alg1 L5]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
                     {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-                next_obs = np.concatenate([next_obs_dict[name] for name in names])
-                rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+                next_obs = joint_observation(next_obs_dict, names, id_features)
+                rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
                 # done was always False); no scenario here terminates, so this changes nothing
                 terminated = any(terminations.values())
@@ -918,6 +1035,7 @@ if __name__ == "__main__":
                 global_step += 1
 
                 if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
+                    policy_evolutions += 1
                     update_start = time.perf_counter()
                     losses = {}
                     interval = share_interval(episode / schedule_episodes, args.share_every, args.share_every_end,
@@ -936,8 +1054,9 @@ if __name__ == "__main__":
                                                      actor_optimizers, critic_optimizers, obs_slices, action_slices,
                                                      action_parts, args)
                         # [Alg1 L12] I3: "every n steps" counts environment steps, checked at policy evolutions
-                        due = shares_due(global_step - last_share_step[class_name] if class_name in last_share_step
-                                         else None, interval)
+                        due, carried = shares_due(global_step - last_share_step[class_name]
+                                                  if class_name in last_share_step else None,
+                                                  share_credit.get(class_name, 0), interval)
                         if sharing and len(indices) > 1 and due:
                             if log_now:
                                 diagnostic_start = time.perf_counter()
@@ -947,9 +1066,11 @@ if __name__ == "__main__":
                             share_start = time.perf_counter()
                             for _ in range(due):
                                 share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha,
-                                                    args.share_noise, share_rng)  # [Alg1 L13]-[Alg1 L15]
+                                                    args.share_noise, share_rng, critic_columns,
+                                                    optimizers if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
                             sharing_seconds += time.perf_counter() - share_start
-                            last_share_step[class_name] = global_step
+                            last_share_step[class_name], share_credit[class_name] = global_step, carried
+                            shares[class_name] += due
                             if log_now:
                                 diagnostic_start = time.perf_counter()
                                 distances[class_name].update({f"after/{kind}": mean_pairwise_distance(
@@ -972,6 +1093,8 @@ if __name__ == "__main__":
                                 writer.add_scalar(f"sharing/param_distance_{key}/{class_name}", value, global_step)
                         for class_name in sharing_classes:
                             writer.add_scalar(f"sharing/interval/{class_name}", interval, global_step)
+                        for class_name, count in shares.items():
+                            writer.add_scalar(f"sharing/shares/{class_name}", count, global_step)
                         writer.add_scalar("charts/policy_evolution_seconds", policy_evolution_seconds, global_step)
                         writer.add_scalar("charts/sharing_seconds", sharing_seconds, global_step)
                         now = time.perf_counter()
@@ -984,6 +1107,7 @@ if __name__ == "__main__":
             episode += 1
             episode_returns.append(episode_return)
             episode_end_steps.append(global_step)
+            episode_elapsed.append(wall_seconds + time.perf_counter() - segment_start)
             if global_step - last_return_log_step >= args.log_every:
                 # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
                 recent = np.array(episode_returns[-(episode - last_return_log_episode):])
@@ -1031,7 +1155,7 @@ if __name__ == "__main__":
                                       benchmark_data=mpe_utils.task_metrics_supported(args.env))
         frames = [] if args.capture_video else None
         result["evaluation"] = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed + 10_000,
-                                        args.env, args.max_cycles, frames)
+                                        args.env, args.max_cycles, frames, args.reward, id_features)
         for class_name, value in result["evaluation"]["return_per_class"].items():
             writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, global_step)
         if frames:

@@ -190,6 +190,42 @@ def check_env_config(saved: dict[str, Any], requested: dict[str, Any], path: str
                           f"pass the checkpoint's --env, count flags and --max-cycles")
 
 
+# --------------------------------------------------------------------------- the original's shared reward
+# DEVIATION D6 (--reward team): openai/multiagent-particle-envs gave every agent of a scenario with
+# world.collaborative = True the sum of all agents' rewards (environment.py: shared_reward). These
+# are its collaborative scenarios; mpe2 gives their agents individual or half-local rewards instead.
+TEAM_REWARD_SCENARIOS = ("simple_spread", "simple_reference", "simple_speaker_listener")
+
+
+def check_team_reward(env_id: str) -> None:
+    if env_id not in TEAM_REWARD_SCENARIOS:
+        raise ConfigError(f"--reward team applies to the scenarios the original code made collaborative "
+                          f"({', '.join(TEAM_REWARD_SCENARIOS)}), not {env_id}; use --reward env")
+
+
+def team_reward(env_id: str, env: Any, rewards: np.ndarray) -> float:
+    """The original environments' shared reward after a step, from mpe2's rewards of that step
+    (`rewards`, in agent order) and, where they do not determine it, from the world's state.
+
+    simple_spread: the original gave agent i  -D - (c_i + 1), D the summed distance from each
+    landmark to its nearest agent and c_i agent i's collisions with the others (it counted each
+    agent's collision with itself); mpe2 gives  -D/2 - c_i/2  (local_ratio 0.5, no self-collision).
+    So the shared reward is  sum_i (-D - c_i - 1) = 2 * sum_i r_i - N.
+    simple_speaker_listener: both agents get -d^2 (listener to goal) in both versions: 2 * (-d^2).
+    simple_reference: the original gave agent i -d_i^2, d_i the distance from the agent it guides to
+    that agent's goal landmark; mpe2 a mix of -d_i and the mean of -d_j (unsquared), so the sum of
+    -d_i^2 is computed from the world."""
+    if env_id == "simple_spread":
+        return float(2.0 * rewards.sum() - len(rewards))
+    if env_id == "simple_speaker_listener":
+        return float(rewards.sum())
+    if env_id == "simple_reference":
+        world = env.unwrapped.world
+        return float(-sum(np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))
+                          for agent in world.agents if agent.goal_a is not None and agent.goal_b is not None))
+    raise ConfigError(f"--reward team does not apply to {env_id}")
+
+
 # --------------------------------------------------------------------------- task metrics
 def task_metrics_supported(env_id: str) -> bool:
     return env_id in ("simple_spread", "simple_tag", "simple_world_comm")

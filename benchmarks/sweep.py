@@ -115,6 +115,39 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
             label = "MADDPG-PS " + (" ".join(changed) if changed else "defaults")
             runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), tuple(flags),
                             seed, n(3000), label, {"n_agents": 3}))
+    # Issue 13, "does MADDPG-PS lose nothing?": the reproduction's departures from the paper removed
+    # (the original's shared reward, the schedule with its remainder carried, the paper's budget),
+    # and the candidate causes of the gap, each MADDPG-PS against MADDPG with the same options.
+    # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is an
+    # earlier experiment's runs (stats.py, GAP_CONDITIONS): maddpg.py gives them bit for bit.
+    spread3 = ["--env", "simple_spread", "--n-agents", "3"]
+    pair("gap_spread60k_team", [*spread3, "--reward", "team"], PS_DEFAULT, 60000, {"n_agents": 3})
+    pair("gap_spread_team", [*spread3, "--reward", "team"], PS_DEFAULT, 10000, {"n_agents": 3})
+    pair("gap_spread_agentid", [*spread3, "--agent-id"], PS_DEFAULT, 10000, {"n_agents": 3})
+    pair("gap_spread_n5_team", ["--env", "simple_spread", "--n-agents", "5", "--reward", "team"], PS_DEFAULT, 10000,
+         {"n_agents": 5})
+
+    def ps_only(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
+        matrix[name] = [Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes), "MADDPG-PS", tags)
+                        for seed in seeds]
+
+    ps_only("gap_spread_schedule", spread3, PS_DEFAULT, 10000, {"n_agents": 3})  # the carried remainder alone
+    ps_only("gap_spread_train33", spread3, [*PS_DEFAULT, "--train-every", "33"], 10000, {"n_agents": 3})
+    ps_only("gap_spread_optstate", spread3, [*PS_DEFAULT, "--share-optimizer-state"], 10000, {"n_agents": 3})
+    # chasing with aligned critics, on the constant schedule: fig4_worldcomm's MADDPG-PS ran the
+    # schedule before the carried remainder, which shared exactly as the constant one for 99% of it
+    ps_only("gap_worldcomm_aligned", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
+            [*PS_DEFAULT, "--ps-classes", "agent", "--share-schedule", "constant", "--critic-slots", "aligned"], 3000,
+            {"n_agents": 6})
+    # The schedule with its remainder carried (issue 13.2): the ablation's schedule rows again,
+    # at the ablation's budget; the linear default now ramps from one share per evolution to two
+    for seed in seeds[:3]:
+        for flags, label in ((PS_DEFAULT, "linear 100->50, remainder carried"),
+                             (["--share-every", "75", "--alpha", "0.95", "--share-schedule", "constant"], "constant 75"),
+                             (["--share-every", "50", "--alpha", "0.95", "--share-schedule", "constant"], "constant 50")):
+            matrix.setdefault("ablation_schedule", []).append(
+                Run("ablation_schedule", "maddpg_ps.py", tuple(spread3), tuple(flags), seed, n(3000),
+                    f"MADDPG-PS {label}", {"n_agents": 3}))
     return matrix
 
 
@@ -204,10 +237,17 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     pool.shutdown()
 
 
-def read_returns(run_dir: str) -> tuple[list[str], list[list[float]]]:
+RETURNS_INDEX_COLUMNS = ("episode", "env_step", "elapsed_seconds")
+
+
+def read_returns(run_dir: str) -> tuple[list[str], list[list[float]], list[float] | None]:
+    """The agents' names, every episode's returns, and the training seconds at each episode's end
+    (None for a returns.csv written before the scripts recorded them)."""
     with open(os.path.join(run_dir, "returns.csv")) as f:
         rows = list(csv.reader(f))
-    return rows[0][2:], [[float(x) for x in row[2:]] for row in rows[1:]]
+    first = sum(1 for name in rows[0] if name in RETURNS_INDEX_COLUMNS)
+    elapsed = [float(row[2]) for row in rows[1:]] if "elapsed_seconds" in rows[0] else None
+    return rows[0][first:], [[float(x) for x in row[first:]] for row in rows[1:]], elapsed
 
 
 def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
@@ -234,12 +274,15 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
         for key, value in summary.get("evaluation", {}).get("task_metrics", {}).items():
             row[f"eval_{key}"] = value
         run_rows.append(row)
-        names, returns = read_returns(run.run_dir)
+        names, returns, elapsed = read_returns(run.run_dir)
         for start in range(0, len(returns), args.block):
             block = returns[start:start + args.block]
             for class_name, indices in classes.items():
                 value = sum(sum(r[i] for i in indices) / len(indices) for r in block) / len(block)
-                curve_rows.append({**base, "class": class_name, "episode": start + len(block), "return": value})
+                point = {**base, "class": class_name, "episode": start + len(block), "return": value}
+                if elapsed is not None:  # training seconds at the block's last episode
+                    point["elapsed_seconds"] = elapsed[start + len(block) - 1]
+                curve_rows.append(point)
         if args.scalars:
             for events in sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*"))):
                 accumulator = EventAccumulator(events, size_guidance={"scalars": 0})
@@ -251,9 +294,16 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
     for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv.gz", scalar_rows)):
         if not rows:
             continue
-        fields = list(dict.fromkeys(k for row in rows for k in row))
         opener = gzip.open if name.endswith(".gz") else open
-        with opener(os.path.join(RESULTS_DIR, name), "wt", newline="") as f:
+        path = os.path.join(RESULTS_DIR, name)
+        # rows of runs that are not here (another machine, a cleaned sweep folder) are kept
+        collected = {row["run_id"] for row in rows}
+        if os.path.exists(path):
+            with opener(path, "rt", newline="") as f:
+                kept = [row for row in csv.DictReader(f) if row["run_id"] not in collected]
+            rows = kept + rows
+        fields = list(dict.fromkeys(k for row in rows for k in row))
+        with opener(path, "wt", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(rows)
