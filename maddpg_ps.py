@@ -763,7 +763,8 @@ if __name__ == "__main__":
                 raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
                                   f"pass --total-episodes above that to continue")
         if args.evaluate:
-            args.hidden_dim = checkpoint["args"]["hidden_dim"]  # the architecture is the checkpoint's
+            # the architecture is the checkpoint's
+            args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
     except ConfigError as error:
         fail(str(error))
 

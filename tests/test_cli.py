@@ -65,7 +65,10 @@ def test_simple_spread_run_writes_everything_a_user_looks_at(trained):
     assert ev["episodes"] == 2 and set(ev["task_metrics"]) >= {"collisions_per_episode", "mean_min_dist_sum_per_step"}
     with open(os.path.join(run_dir, "returns.csv")) as f:
         rows = f.read().splitlines()
-    assert rows[0] == "episode,env_step,agent_0,agent_1,agent_2" and len(rows) == 25
+    assert rows[0] == "episode,env_step,elapsed_seconds,agent_0,agent_1,agent_2" and len(rows) == 25
+    elapsed = [float(row.split(",")[2]) for row in rows[1:]]
+    assert all(b >= a for a, b in zip(elapsed, elapsed[1:])) and 0 < elapsed[-1] <= summary["wall_seconds"] + 1e-3
+    assert summary["policy_evolutions"] == (24 * 25 - 200) // 50 + 1  # every 50 steps once the buffer holds 200
 
 
 def test_evaluate_command_prints_returns_and_metrics(trained, tmp_path):
@@ -118,6 +121,8 @@ BAD_INPUT = [
     (["--resume", "missing.pt"], "checkpoint 'missing.pt' does not exist"),
     (["--resume", "a.pt", "--evaluate", "b.pt"], "--resume and --evaluate exclude each other"),
     (["--evaluate", "x.pt", "--save-model"], "--save-model does not apply to --evaluate"),
+    (["--env", "simple_tag", "--reward", "team"], "--reward team applies to the scenarios the original code made "
+                                                   "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag"),
 ]
 
 
@@ -166,3 +171,21 @@ def test_bad_checkpoints(trained, tmp_path):
     assert_one_line_error(run_in_process(script, "--resume", checkpoint), "has already run 24 episodes")
     other = "maddpg_ps.py" if script == "maddpg.py" else "maddpg.py"
     assert_one_line_error(run_in_process(other, "--resume", checkpoint, "--total-episodes", "30"), f"resume it with {script}")
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_team_reward_and_agent_id_reach_the_networks(script, tmp_path):
+    result = run(script, *SHORT, "--total-episodes", "12", "--reward", "team", "--agent-id", "--save-model",
+                 output_dir=tmp_path)
+    assert result.returncode == 0, result.stderr
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    returns = list(summary["final_return_per_agent"].values())
+    assert len(set(returns)) == 1  # the shared reward: every agent's return is the same
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    # 18 observations of simple_spread N=3, plus the one-hot of 3; the critic sees all of them
+    assert checkpoint["actor"][0]["net.0.weight"].shape[1] == 18 + 3
+    assert checkpoint["critic"][0]["net.0.weight"].shape[1] == 3 * 21 + 3 * 5
+    evaluation = run(script, "--env", "simple_spread", "--reward", "team", "--agent-id",
+                     "--evaluate", os.path.join(run_dir, "checkpoint.pt"), "--eval-episodes", "2")
+    assert evaluation.returncode == 0, evaluation.stderr

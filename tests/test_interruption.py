@@ -108,3 +108,25 @@ def test_non_finite_values_stop_the_run_and_keep_the_last_good_checkpoint(script
     checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
     assert checkpoint["episode"] <= summary["episodes"]
     assert all(torch.isfinite(t).all() for state in checkpoint["actor"] for t in state.values())
+
+
+def test_resume_is_exact_with_the_gap_options(tmp_path):
+    """MADDPG-PS's carried share credit, share counts, aligned critics and shared Adam moments survive
+    a stop and resume: the resumed run ends with the uninterrupted run's numbers."""
+    common = [*SHORT, "--checkpoint-buffer", "--save-model", "--seed", "7", "--print-every", "4", "--share-every", "75",
+              "--share-schedule", "constant", "--reward", "team", "--agent-id", "--critic-slots", "aligned",
+              "--share-optimizer-state"]
+    assert run("maddpg_ps.py", *common, output_dir=tmp_path / "whole").returncode == 0
+    code, stdout, stderr = interrupt_after("maddpg_ps.py", common, "episode 12/24", tmp_path / "parts")
+    assert "continue with --resume" in stdout, stderr
+    part_dir = only_run_dir(tmp_path / "parts")
+    assert run("maddpg_ps.py", "--resume", os.path.join(part_dir, "checkpoint.pt")).returncode == 0
+    whole, whole_checkpoint = final_state(only_run_dir(tmp_path / "whole"))
+    parts, parts_checkpoint = final_state(part_dir)
+    assert parts["final_return_per_agent"] == whole["final_return_per_agent"]
+    assert parts["shares"] == whole["shares"] and parts["policy_evolutions"] == whole["policy_evolutions"]
+    # evolutions every 50 steps, an interval of 75: after the first, 2 shares in every 3 evolutions
+    assert whole["shares"]["agent"] == 1 + (2 * (whole["policy_evolutions"] - 1)) // 3
+    for kind in ("actor", "critic", "target_actor", "target_critic"):
+        for a, b in zip(whole_checkpoint[kind], parts_checkpoint[kind]):
+            assert all(torch.equal(a[k], b[k]) for k in a), kind

@@ -104,3 +104,45 @@ def test_task_metrics_of_simple_spread_and_tag():
     summary = mpe_utils.summarize_task_metrics("simple_spread", [{"collisions": 2.0, "min_dist_sum": 50.0, "occupied_landmarks": 0.0},
                                                                  {"collisions": 4.0, "min_dist_sum": 25.0, "occupied_landmarks": 25.0}], 25)
     assert summary == {"collisions_per_episode": 3.0, "mean_min_dist_sum_per_step": 1.5, "mean_occupied_landmarks_per_step": 0.5}
+
+
+def original_team_reward(env_id, world):
+    """The original environments' shared reward, written from their scenario code on the world's
+    state: every agent's original reward, summed (environment.py's shared_reward)."""
+    def dist(a, b):
+        return np.sqrt(np.sum(np.square(a.state.p_pos - b.state.p_pos)))
+    total = 0.0
+    for agent in world.agents:
+        if env_id == "simple_spread":  # -sum of landmark distances, -1 per collision, itself included
+            reward = -sum(min(dist(a, landmark) for a in world.agents) for landmark in world.landmarks)
+            reward -= sum(1 for a in world.agents if dist(a, agent) < a.size + agent.size)
+        elif env_id == "simple_speaker_listener":  # both: -(listener to goal)^2
+            first = world.agents[0]
+            reward = -dist(first.goal_a, first.goal_b) ** 2
+        else:  # simple_reference: -(the other agent to its goal)^2
+            reward = -dist(agent.goal_a, agent.goal_b) ** 2
+        total += reward
+    return total
+
+
+@pytest.mark.parametrize("env_id, counts", [("simple_spread", {"n_agents": 3}), ("simple_spread", {"n_agents": 4}),
+                                            ("simple_speaker_listener", {}), ("simple_reference", {})])
+def test_team_reward_is_the_originals_shared_reward(env_id, counts):
+    env = mpe_utils.make_env(env_id, counts)
+    env.reset(seed=3)
+    names = env.possible_agents
+    rng = np.random.default_rng(0)
+    for step in range(300):
+        actions = {name: rng.random(env.action_space(name).shape[0], dtype=np.float32) for name in names}
+        _, rewards, _, truncations, _ = env.step(actions)
+        team = mpe_utils.team_reward(env_id, env, np.array([rewards[name] for name in names]))
+        assert team == pytest.approx(original_team_reward(env_id, env.unwrapped.world), abs=1e-9)
+        if any(truncations.values()):
+            env.reset()
+    mpe_utils.check_team_reward(env_id)
+
+
+def test_team_reward_of_other_scenarios_is_one_clear_error():
+    for env_id in ("simple_tag", "simple_world_comm", "simple_push", "simple_adversary"):
+        with pytest.raises(ConfigError, match=f"--reward team applies to .* not {env_id}; use --reward env"):
+            mpe_utils.check_team_reward(env_id)

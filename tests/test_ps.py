@@ -195,12 +195,80 @@ def test_sharing_bad_input(args, message, tmp_path):
     assert not out.exists()
 
 
-def test_shares_due_counts_intervals_since_the_last_share():
-    assert maddpg_ps.shares_due(None, 100) == 1  # the class never shared
-    assert maddpg_ps.shares_due(100, 100) == 1
-    assert maddpg_ps.shares_due(99, 100) == 0
-    assert maddpg_ps.shares_due(100, 50) == 2  # late in the default schedule: two shares per evolution
-    assert maddpg_ps.shares_due(200, 150) == 1
+def test_shares_due_counts_intervals_and_carries_the_remainder():
+    assert maddpg_ps.shares_due(None, 0, 100) == (1, 0)  # the class never shared
+    assert maddpg_ps.shares_due(100, 0, 100) == (1, 0)
+    assert maddpg_ps.shares_due(99, 0, 100) == (0, 99)
+    assert maddpg_ps.shares_due(100, 0, 50) == (2, 0)  # late in the default schedule: two shares per evolution
+    assert maddpg_ps.shares_due(100, 25, 75) == (1, 50)  # 125 steps of credit: one share, 50 carried
+    assert maddpg_ps.shares_due(200, 0, 150) == (1, 50)
+
+
+def evolve(intervals, spacing=100):
+    """The main loop's bookkeeping over evolutions `spacing` steps apart: the shares of each."""
+    last, carried, counts = None, 0, []
+    for number, interval in enumerate(intervals):
+        step = spacing * (number + 1)
+        due, remainder = maddpg_ps.shares_due(None if last is None else step - last, carried, interval)
+        if due:
+            last, carried = step, remainder
+        counts.append(due)
+    return counts
+
+
+def test_any_interval_is_kept_on_average():
+    assert evolve([75] * 7) == [1, 1, 1, 2, 1, 1, 2]  # after the first: 4 shares in every 3 evolutions
+    assert evolve([150] * 7) == [1, 0, 1, 1, 0, 1, 1]  # one every 150 steps
+    assert evolve([100] * 4) == [1, 1, 1, 1] and evolve([50] * 3) == [1, 2, 2]
+
+
+def test_linear_schedule_ramps_from_one_share_per_evolution_to_two():
+    evolutions = 1000
+    intervals = [maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 1.0) for k in range(evolutions)]
+    counts = evolve(intervals)
+    first, last = sum(counts[1:101]) / 100, sum(counts[-100:]) / 100
+    assert 1.0 <= first <= 1.05 and 1.9 <= last <= 2.0
+    # in total about the integral of 100/interval: 1000 * ln(2) / (1 - 1/2) = 1386
+    assert abs(sum(counts) - 1386) < 10
+
+
+def test_aligned_critic_columns_swap_the_two_agents_slots():
+    torch.manual_seed(0)
+    obs_slices = [slice(0, 2), slice(2, 4), slice(4, 6)]  # three agents, 2 observations each
+    action_slices = [slice(0, 1), slice(1, 2), slice(2, 3)]  # and 1 action each, after the observations
+    assert maddpg_ps.aligned_critic_columns(9, obs_slices, action_slices, 0, 2).tolist() == [4, 5, 2, 3, 0, 1, 8, 7, 6]
+    sender = maddpg_ps.Critic(6, 3, 8)
+    receiver = maddpg_ps.Critic(6, 3, 8)
+    networks = {"critic": [sender, maddpg_ps.Critic(6, 3, 8), receiver]}
+    columns = lambda i, k: maddpg_ps.aligned_critic_columns(9, obs_slices, action_slices, i, k)
+    maddpg_ps.share_within_class_(networks, [0, 2], 0, ("critic",), 1.0, 0.0, np.random.default_rng(0), columns)
+    obs, actions = torch.randn(5, 6), torch.randn(5, 3)
+    swapped_obs = obs[:, [4, 5, 2, 3, 0, 1]]
+    swapped_actions = actions[:, [2, 1, 0]]
+    # the receiver values, in its own slot, what the sender valued in the sender's slot
+    assert torch.allclose(receiver(obs, actions), sender(swapped_obs, swapped_actions), atol=1e-6)
+    assert not torch.allclose(receiver(obs, actions), sender(obs, actions), atol=1e-3)
+
+
+def test_shared_optimizer_state_moves_like_the_parameters():
+    networks = make_networks(n=2)
+    optimizers = {"actor": [torch.optim.Adam(a.parameters(), lr=0.01) for a in networks["actor"]]}
+    for step in range(3):  # the sender steps 3 times, the receiver once
+        for k in ([0, 1] if step == 0 else [0]):
+            optimizers["actor"][k].zero_grad()
+            networks["actor"][k](torch.randn(4, 3)).pow(2).sum().backward()
+            optimizers["actor"][k].step()
+    first = lambda k: optimizers["actor"][k].state[next(networks["actor"][k].parameters())]
+    before = {k: {key: value.clone() for key, value in first(k).items()} for k in (0, 1)}
+    maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0),
+                                  optimizers=optimizers)
+    for key in ("exp_avg", "exp_avg_sq"):
+        assert torch.allclose(first(1)[key], 0.95 * before[0][key] + 0.05 * before[1][key], atol=1e-7)
+        assert torch.equal(first(0)[key], before[0][key])
+    assert float(first(1)["step"]) == 3.0
+    # without optimizers, the receiver keeps its own moments (I6)
+    maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0))
+    assert float(first(1)["step"]) == 3.0
 
 
 def test_two_soft_shares_leave_a_squared_gap():
@@ -218,5 +286,10 @@ def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
     run_dir = only_run_dir(tmp_path)
     second = run("maddpg_ps.py", "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", "20")
     assert second.returncode == 0, second.stderr
-    sharing = summary_of(run_dir)["sharing"]
+    summary = summary_of(run_dir)
+    sharing = summary["sharing"]
     assert sharing["schedule_episodes"] == 10 and sharing["final_share_interval"] == 50  # the end of its schedule
+    # evolutions every 50 steps from step 200; the interval shrinks from 100 to 50 over the first 10
+    # episodes: first one share every other evolution, at the end one per evolution
+    assert summary["policy_evolutions"] == (20 * 25 - 200) // 50 + 1 == 7
+    assert 4 <= summary["shares"]["agent"] <= 7

@@ -209,3 +209,21 @@ def test_update_agent_critic_step_matches_a_hand_built_target(algo):
     for p, q in zip(critics[0].parameters(), reference[0].parameters()):
         assert torch.allclose(p.grad, q.grad, atol=1e-6)
     assert all(p.grad is None for p in critics[1].parameters())
+
+
+def test_agent_id_features_are_one_hots_within_each_class(algo):
+    features = algo.agent_id_features({"adversary": [0, 1, 2], "agent": [3]}, 4)
+    assert [f.tolist() for f in features] == [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1]]
+    obs = {"adversary_0": np.array([5.0, 6.0], np.float32), "adversary_1": np.array([7.0, 8.0], np.float32),
+           "adversary_2": np.array([9.0, 9.5], np.float32), "agent_0": np.array([1.0], np.float32)}
+    names = list(obs)
+    assert algo.joint_observation(obs, names, None).tolist() == [5, 6, 7, 8, 9, 9.5, 1]
+    assert algo.joint_observation(obs, names, features).tolist() == [5, 6, 1, 0, 0, 7, 8, 0, 1, 0, 9, 9.5, 0, 0, 1, 1, 1]
+
+
+def test_team_reward_gives_every_agent_the_shared_reward(algo):
+    rewards = {"agent_0": -1.0, "agent_1": -2.0, "agent_2": -0.5}
+    names = list(rewards)
+    assert algo.received_rewards(rewards, names, "env", "simple_spread", None).tolist() == [-1.0, -2.0, -0.5]
+    # simple_spread: 2 * sum(mpe2 rewards) - N
+    assert algo.received_rewards(rewards, names, "team", "simple_spread", None).tolist() == [-10.0] * 3
