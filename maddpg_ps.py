@@ -124,6 +124,8 @@ class Args:
     """episode length in environment steps (openai/maddpg: max_episode_len 25)"""
     reward: Literal["env", "team"] = "env"
     """env: mpe2's rewards; team: every agent receives the original environments' shared reward, the sum of all agents' rewards (openai/multiagent-particle-envs, scenarios with world.collaborative: simple_spread, simple_reference, simple_speaker_listener; D6)"""
+    env_backend: Literal["fast", "pettingzoo"] = "fast"
+    """fast: mpe_utils.FastParallelEnv, one world step per joint action; pettingzoo: mpe2's parallel_env. The same numbers (tested); fast takes about half the time"""
     agent_id: bool = False
     """if toggled, each agent's observation gets a one-hot of its index within its class appended (beyond both papers: Gupta et al. 2017; Terry et al. 2020; D7)"""
 
@@ -194,7 +196,7 @@ class Args:
 # Flags a resumed run may change; every other flag must match the checkpoint's value.
 RESUME_OVERRIDABLE = {
     "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
-    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes",
+    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
 }
 SHARE_NETS = ("actor", "critic", "target_actor", "target_critic")
 # Flags that make no sense with --evaluate.
@@ -212,6 +214,8 @@ def validate_args(args: Args) -> None:
             raise ConfigError(message)
 
     mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
+    if args.env_backend == "fast":
+        mpe_utils.check_fast_backend()
     if args.reward == "team":
         mpe_utils.check_team_reward(args.env)
     need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
@@ -775,7 +779,7 @@ if __name__ == "__main__":
     torch.set_num_threads(args.torch_threads)
     device = torch.device("cuda" if args.cuda else "cpu")
 
-    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles)
+    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend)
     specs = mpe_utils.agent_specs(env)
     env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
     if checkpoint is not None:
@@ -837,7 +841,7 @@ if __name__ == "__main__":
         load_networks(checkpoint, with_optimizers=False)
         eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
                                       render_mode="rgb_array" if args.capture_video else None,
-                                      benchmark_data=mpe_utils.task_metrics_supported(args.env))
+                                      benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
         frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
         result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames,
                           args.reward, id_features)
@@ -1153,7 +1157,7 @@ if __name__ == "__main__":
     if status == "finished" and (args.save_model or args.capture_video):
         eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
                                       render_mode="rgb_array" if args.capture_video else None,
-                                      benchmark_data=mpe_utils.task_metrics_supported(args.env))
+                                      benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
         frames = [] if args.capture_video else None
         result["evaluation"] = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed + 10_000,
                                         args.env, args.max_cycles, frames, args.reward, id_features)

@@ -90,25 +90,116 @@ def scenario_kwargs(env_id: str, counts: dict[str, int | None]) -> dict[str, int
     return kwargs
 
 
+ENV_BACKENDS = ("fast", "pettingzoo")
+# FastParallelEnv calls mpe2 internals (SimpleEnv's current_actions, _execute_world_step, steps);
+# it is tested equal to the PettingZoo path on this version only.
+FAST_MPE2_VERSION = "1.1.1"
+
+
 def make_env(
     env_id: str,
     counts: dict[str, int | None] | None = None,
     max_cycles: int = 25,
     render_mode: str | None = None,
     benchmark_data: bool = False,
+    backend: str = "fast",
 ) -> Any:
     """An mpe2 parallel env with continuous (soft) actions and `max_cycles`-step episodes.
+
+    backend "pettingzoo": mpe2's own `parallel_env` (PettingZoo's AEC-to-parallel conversion over
+    its wrappers); "fast": FastParallelEnv over the same raw env, which returns exactly the same
+    numbers (tests/test_mpe_utils.py steps every scenario through both) in about half the time.
 
     DEVIATION D2: mpe2's v3 scenarios, not openai/multiagent-particle-envs: the same soft action
     vector goes to the env, but mpe2 integrates positions with the old velocity, gives
     simple_spread agents a half-local reward, flips the sign of simple_world_comm's food term, and
     maps a soft move vector to a mirrored force (learning is indifferent to the mirror)."""
     kwargs = scenario_kwargs(env_id, counts or {})
+    if backend not in ENV_BACKENDS:
+        raise ConfigError(f"unknown --env-backend {backend!r}; choose one of: {', '.join(ENV_BACKENDS)}")
     module = importlib.import_module(f"mpe2.{SCENARIOS[env_id][0]}")
     extra: dict[str, Any] = {"benchmark_data": True} if benchmark_data else {}
-    return module.parallel_env(
-        continuous_actions=True, max_cycles=max_cycles, render_mode=render_mode, **kwargs, **extra
-    )
+    env = module.parallel_env(continuous_actions=True, max_cycles=max_cycles, render_mode=render_mode, **kwargs, **extra)
+    if backend == "fast":
+        check_fast_backend()
+        return FastParallelEnv(env)
+    return env
+
+
+def check_fast_backend() -> None:
+    import mpe2
+
+    if getattr(mpe2, "__version__", None) != FAST_MPE2_VERSION:
+        raise ConfigError(f"--env-backend fast is tested on mpe2 {FAST_MPE2_VERSION}, this is mpe2 "
+                          f"{getattr(mpe2, '__version__', 'unknown')}; use --env-backend pettingzoo")
+
+
+class FastParallelEnv:
+    """mpe2's parallel env, stepped once per joint action: every agent's action is set on the raw
+    env and the world steps once, as the last agent's AEC step does; observations, rewards,
+    terminations, truncations and infos are read from the raw env as PettingZoo's conversion reads
+    them. What is skipped is the conversion's agent-by-agent loop through the wrappers (about half
+    of a step's time), not any computation that produces a number.
+
+    The action check is the ClipOutOfBoundsWrapper's: an action outside its Box (or not float32)
+    is clipped to it, with PettingZoo's warning; a NaN action is PettingZoo's error."""
+
+    def __init__(self, parallel_env: Any):
+        self._parallel = parallel_env  # spaces, metadata, render, close
+        self.raw = parallel_env.unwrapped
+        self.possible_agents = list(self.raw.possible_agents)
+        self.agents: list[str] = []
+        self._spaces = [self.raw.action_space(name) for name in self.possible_agents]
+
+    @property
+    def unwrapped(self) -> Any:
+        return self.raw
+
+    def observation_space(self, agent: str) -> Any:
+        return self._parallel.observation_space(agent)
+
+    def action_space(self, agent: str) -> Any:
+        return self._parallel.action_space(agent)
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        self.raw.reset(seed=seed, options=options)
+        self.agents = self.possible_agents[:]
+        return ({name: self.raw.observe(name) for name in self.agents},
+                {name: dict(info) for name, info in self.raw.infos.items()})
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        from pettingzoo.utils.env_logger import EnvLogger
+
+        raw = self.raw
+        for index, (name, space) in enumerate(zip(self.possible_agents, self._spaces)):
+            action = actions[name]
+            if not space.contains(action):
+                if np.isnan(action).any():
+                    EnvLogger.error_nan_action()
+                EnvLogger.warn_action_out_of_bound(action=action, action_space=space, backup_policy="clipping to space")
+                action = np.clip(action, space.low, space.high)
+            raw.current_actions[index] = action
+        raw._execute_world_step()  # as SimpleEnv.step does after the last agent's action
+        raw.steps += 1
+        if raw.steps >= raw.max_cycles:
+            for name in self.agents:
+                raw.truncations[name] = True
+        elif raw.scenario.is_terminal(raw.world):
+            for name in self.agents:
+                raw.terminations[name] = True
+        observations = {name: raw.observe(name) for name in self.agents}
+        rewards = {name: raw.rewards[name] for name in self.agents}
+        terminations, truncations = dict(raw.terminations), dict(raw.truncations)
+        infos = dict(raw.infos)
+        if any(terminations.values()) or any(truncations.values()):
+            self.agents = []  # as the conversion does once every agent is done
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self) -> Any:
+        return self._parallel.render()
+
+    def close(self) -> None:
+        self._parallel.close()
 
 
 @dataclasses.dataclass(frozen=True)

@@ -189,3 +189,18 @@ def test_team_reward_and_agent_id_reach_the_networks(script, tmp_path):
     evaluation = run(script, "--env", "simple_spread", "--reward", "team", "--agent-id",
                      "--evaluate", os.path.join(run_dir, "checkpoint.pt"), "--eval-episodes", "2")
     assert evaluation.returncode == 0, evaluation.stderr
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_fast_env_backend_trains_exactly_like_pettingzoo(script, tmp_path):
+    for backend in ("fast", "pettingzoo"):
+        result = run(script, *SHORT, "--total-episodes", "12", "--save-model", "--env-backend", backend,
+                     output_dir=tmp_path / backend)
+        assert result.returncode == 0, result.stderr
+    fast, slow = (only_run_dir(tmp_path / backend) for backend in ("fast", "pettingzoo"))
+    assert summary_of(fast)["final_return_per_agent"] == summary_of(slow)["final_return_per_agent"]
+    assert summary_of(fast)["evaluation"] == summary_of(slow)["evaluation"]
+    fast_checkpoint, slow_checkpoint = (torch.load(os.path.join(d, "checkpoint.pt"), weights_only=True) for d in (fast, slow))
+    for kind in ("actor", "critic"):
+        for a, b in zip(fast_checkpoint[kind], slow_checkpoint[kind]):
+            assert all(torch.equal(a[k], b[k]) for k in a)

@@ -146,3 +146,49 @@ def test_team_reward_of_other_scenarios_is_one_clear_error():
     for env_id in ("simple_tag", "simple_world_comm", "simple_push", "simple_adversary"):
         with pytest.raises(ConfigError, match=f"--reward team applies to .* not {env_id}; use --reward env"):
             mpe_utils.check_team_reward(env_id)
+
+
+@pytest.mark.parametrize("env_id", list(mpe_utils.SCENARIOS))
+def test_fast_backend_returns_exactly_what_pettingzoo_returns(env_id):
+    """FastParallelEnv against mpe2's parallel_env: the same seeds and random actions, seeded and
+    unseeded resets, several episodes; every observation, reward, flag and info equal, types too."""
+    benchmark = mpe_utils.task_metrics_supported(env_id)
+    slow, fast = (mpe_utils.make_env(env_id, {}, 10, benchmark_data=benchmark, backend=b) for b in ("pettingzoo", "fast"))
+    assert fast.possible_agents == slow.possible_agents
+    rng = np.random.default_rng(0)
+
+    def same(a, b):
+        assert a.keys() == b.keys()
+        for key in a:
+            if isinstance(a[key], np.ndarray):
+                assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), key
+            else:
+                assert repr(a[key]) == repr(b[key]), (key, a[key], b[key])
+
+    for episode in range(4):
+        seed = 11 if episode == 0 else None  # then the env's own stream, as the scripts reset it
+        for x, y in zip(slow.reset(seed=seed), fast.reset(seed=seed)):
+            same(x, y)
+        while slow.agents:
+            actions = {name: rng.random(slow.action_space(name).shape[0], dtype=np.float32) for name in slow.agents}
+            for x, y in zip(slow.step(dict(actions)), fast.step(dict(actions))):
+                same(x, y)
+            assert slow.agents == fast.agents
+    assert fast.unwrapped.np_random.bit_generator.state == slow.unwrapped.np_random.bit_generator.state
+
+
+def test_fast_backend_clips_like_pettingzoo(caplog):
+    slow, fast = (mpe_utils.make_env("simple_spread", {}, backend=b) for b in ("pettingzoo", "fast"))
+    slow.reset(seed=0)
+    fast.reset(seed=0)
+    actions = {name: np.array([0.0, 1.5, -0.2, 0.3, 0.1]) for name in slow.agents}  # float64, out of bounds
+    fast_obs = fast.step(dict(actions))[0]
+    assert "outside action space" in caplog.text
+    assert all(np.array_equal(fast_obs[k], v) for k, v in slow.step(dict(actions))[0].items())
+    with pytest.raises(AssertionError, match="nan action"):
+        fast.step({name: np.full(5, np.nan, np.float32) for name in slow.possible_agents})
+
+
+def test_unknown_backend_is_one_clear_error():
+    with pytest.raises(ConfigError, match="unknown --env-backend 'gym'; choose one of: fast, pettingzoo"):
+        mpe_utils.make_env("simple_spread", {}, backend="gym")
