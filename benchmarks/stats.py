@@ -22,36 +22,15 @@ PAPER_TIME_SAVING = {"fig4_spread": 13.5, "fig4_tag": 17.1, "fig4_worldcomm": 14
                      "fig67_spread_n2": 5.8, "fig67_spread_n4": 19.9, "fig67_spread_n5": 22.0}
 
 
-def student_t_sf(t: float, dof: float) -> float:
-    """P(T > t) for Student's t with `dof` degrees of freedom (Simpson's rule on the density)."""
-    if t < 0:
-        return 1 - student_t_sf(-t, dof)
-    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
-    density = lambda x: c * (1 + x * x / dof) ** (-(dof + 1) / 2)  # noqa: E731
-    steps, upper = 4000, t + 200.0
-    h = (upper - t) / steps
-    total = density(t) + density(upper) + sum((4 if k % 2 else 2) * density(t + k * h) for k in range(1, steps))
-    return total * h / 3
-
-
-def t_quantile(p: float, dof: float) -> float:
-    """The t with P(T > t) = 1 - p, by bisection."""
-    low, high = 0.0, 50.0
-    for _ in range(60):
-        mid = (low + high) / 2
-        low, high = (mid, high) if student_t_sf(mid, dof) > 1 - p else (low, mid)
-    return (low + high) / 2
-
-
 def welch(a: list[float], b: list[float]) -> dict:
-    """b - a: the difference of means, Welch's t, its degrees of freedom, two-sided p, 95% interval."""
-    va, vb = statistics.variance(a) / len(a), statistics.variance(b) / len(b)
-    diff = statistics.mean(b) - statistics.mean(a)
-    se = math.sqrt(va + vb)
-    dof = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1)) if se > 0 else float(len(a) + len(b) - 2)
-    t = diff / se if se > 0 else 0.0
-    half = t_quantile(0.975, dof) * se
-    return {"diff": diff, "t": t, "dof": dof, "p": 2 * student_t_sf(abs(t), dof), "low": diff - half, "high": diff + half}
+    """b - a: the difference of means, Welch's t, its degrees of freedom, two-sided p, 95% interval
+    (scipy.stats.ttest_ind with equal_var=False)."""
+    from scipy import stats as scipy_stats
+
+    result = scipy_stats.ttest_ind(b, a, equal_var=False)
+    interval = result.confidence_interval(0.95)
+    return {"diff": statistics.mean(b) - statistics.mean(a), "t": float(result.statistic), "dof": float(result.df),
+            "p": float(result.pvalue), "low": float(interval.low), "high": float(interval.high)}
 
 
 def loglog_slope(xs: list[float], ys: list[float]) -> float:

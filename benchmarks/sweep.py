@@ -118,8 +118,8 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     # Issue 13, "does MADDPG-PS lose nothing?": the reproduction's departures from the paper removed
     # (the original's shared reward, the schedule with its remainder carried, the paper's budget),
     # and the candidate causes of the gap, each MADDPG-PS against MADDPG with the same options.
-    # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is an
-    # earlier experiment's runs (stats.py, GAP_CONDITIONS): maddpg.py gives them bit for bit.
+    # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is another
+    # experiment's runs (stats.py, GAP_CONDITIONS): maddpg.py gives them bit for bit.
     spread3 = ["--env", "simple_spread", "--n-agents", "3"]
     pair("gap_spread60k_team", [*spread3, "--reward", "team"], PS_DEFAULT, 60000, {"n_agents": 3})
     pair("gap_spread_team", [*spread3, "--reward", "team"], PS_DEFAULT, 10000, {"n_agents": 3})
@@ -131,7 +131,9 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         matrix[name] = [Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes), "MADDPG-PS", tags)
                         for seed in seeds]
 
-    ps_only("gap_spread_schedule", spread3, PS_DEFAULT, 10000, {"n_agents": 3})  # the carried remainder alone
+    # the carried remainder alone; its MADDPG runs are also the same-session reference (time, and
+    # returns.csv's elapsed seconds) of the MADDPG-PS-only options below
+    pair("gap_spread_schedule", spread3, PS_DEFAULT, 10000, {"n_agents": 3})
     ps_only("gap_spread_train33", spread3, [*PS_DEFAULT, "--train-every", "33"], 10000, {"n_agents": 3})
     ps_only("gap_spread_optstate", spread3, [*PS_DEFAULT, "--share-optimizer-state"], 10000, {"n_agents": 3})
     # chasing with aligned critics, on the constant schedule: fig4_worldcomm's MADDPG-PS ran the

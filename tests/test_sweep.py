@@ -37,12 +37,20 @@ def test_welch_t_against_known_values():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
 
-    assert abs(stats.student_t_sf(2.0, 10) - 0.03669) < 1e-4  # tables: P(T10 > 2) = 0.0367
-    assert abs(stats.t_quantile(0.975, 4) - 2.776) < 1e-3
     result = stats.welch([1, 2, 3, 4], [2, 3, 4, 5.5])
-    # by hand: diff 1.125, se sqrt(1.6667/4 + 2.2292/4) = 0.9869, t 1.140
+    # by hand: diff 1.125, se sqrt(1.6667/4 + 2.2292/4) = 0.9869, t 1.140, Welch-Satterthwaite
+    # dof (0.41667 + 0.55729)^2 / (0.41667^2 / 3 + 0.55729^2 / 3) = 0.94860 / 0.16140 = 5.877
     assert abs(result["diff"] - 1.125) < 1e-9 and abs(result["t"] - 1.1399) < 1e-3
-    assert result["low"] < 0 < result["high"] and 0.2 < result["p"] < 0.4
+    assert abs(result["dof"] - 5.877) < 0.001
+    # printed t tables: t(0.975; 5.877) lies between t(0.975; 5) = 2.571 and t(0.975; 6) = 2.447
+    half = (result["high"] - result["low"]) / 2
+    assert 2.447 * 0.9869 < half < 2.571 * 0.9869 and abs((result["high"] + result["low"]) / 2 - 1.125) < 1e-9
+    # two-sided p: P(|T| > 1.14) with about 6 dof lies between the tables' 0.2 (t 1.440) and 0.5 (t 0.718)
+    assert 0.2 < result["p"] < 0.5
+    # an exact case: equal variances and sizes make Welch's t Student's: a = 0, 1, 2; b = 3, 4, 5:
+    # t = 3 / sqrt(2/3) = 3.674, dof 4; the tables: P(T4 > 3.747) = 0.01, so p is a little above 0.02
+    exact = stats.welch([0, 1, 2], [3, 4, 5])
+    assert abs(exact["t"] - 3.6742) < 1e-3 and abs(exact["dof"] - 4.0) < 1e-9 and 0.02 < exact["p"] < 0.03
 
 
 def test_stats_helpers_by_hand():
