@@ -16,6 +16,7 @@ import math
 import os
 import statistics
 from collections import defaultdict
+from dataclasses import dataclass
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 PAPER_TIME_SAVING = {"fig4_spread": 13.5, "fig4_tag": 17.1, "fig4_worldcomm": 14.0,
@@ -154,6 +155,154 @@ def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
     return lines + [""]
 
 
+# ---------------------------------------------------------------- issue 13: does MADDPG-PS lose nothing?
+# One row per condition: MADDPG-PS's runs against MADDPG's with the same options. Where an option is
+# MADDPG-PS's own, MADDPG's runs are another experiment's of the same code (maddpg.py gives the
+# same numbers for the same seed). "team": the shared reward is every agent's, so its returns are
+# divided by N to put them on a per-agent scale (still not mpe2's reward: compare task metrics).
+@dataclass(frozen=True)
+class Condition:
+    name: str
+    ps: str  # the experiment of the MADDPG-PS runs
+    maddpg: str  # the experiment of the MADDPG runs
+    class_name: str = "agent"
+    n_agents: int = 3
+    team: bool = False
+
+
+GAP_CONDITIONS = [
+    Condition("published (fig4_spread): mpe2 reward, schedule before the fix", "fig4_spread", "fig4_spread"),
+    Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule"),
+    Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True),
+    Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True),
+    Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True),
+    Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5),
+    Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid"),
+    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule"),
+    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule"),
+    Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6),
+    Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6),
+]
+GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
+                                 ("eval_mean_occupied_landmarks_per_step", "occupied")],
+               "simple_world_comm": [("eval_touches_per_episode", "touches")]}
+
+
+def mean_interval(values: list[float]) -> tuple[float, float, float]:
+    """The mean and its 95% t interval (scipy.stats.t)."""
+    from scipy import stats as scipy_stats
+
+    mean = statistics.mean(values)
+    if len(values) < 2:
+        return mean, float("nan"), float("nan")
+    half = scipy_stats.t.ppf(0.975, len(values) - 1) * statistics.stdev(values) / math.sqrt(len(values))
+    return mean, mean - half, mean + half
+
+
+def trailing_means(blocks: dict[int, float], width: int) -> dict[int, float]:
+    """The mean of the `width` blocks that end at each block (keyed by their last episode), from the
+    `width`-th block on: a curve block of 100 episodes with width 10 is the last-1000-episode mean."""
+    ends = sorted(blocks)
+    return {end: statistics.mean(blocks[e] for e in ends[k - width + 1:k + 1]) for k, end in enumerate(ends) if k + 1 >= width}
+
+
+def time_to_target(blocks: dict[int, float], elapsed: dict[int, float], target: float, width: int) -> tuple[int, float] | None:
+    """The first block end where the trailing mean return reaches `target`, with the training
+    seconds then (returns.csv's elapsed_seconds); None if it never does."""
+    for end, value in trailing_means(blocks, width).items():
+        if value >= target:
+            return end, elapsed[end]
+    return None
+
+
+def run_curves(curves: list[dict], experiment: str, label: str, class_name: str) -> dict[str, tuple[dict, dict]]:
+    """Per seed: {block end: return} and {block end: elapsed seconds} (empty without elapsed)."""
+    out: dict[str, tuple[dict, dict]] = defaultdict(lambda: ({}, {}))
+    for c in curves:
+        if c["experiment"] == experiment and c["label"] == label and c["class"] == class_name:
+            returns, elapsed = out[c["seed"]]
+            returns[int(c["episode"])] = float(c["return"])
+            if c.get("elapsed_seconds"):
+                elapsed[int(c["episode"])] = float(c["elapsed_seconds"])
+    return dict(out)
+
+
+def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
+    def runs(experiment: str, label: str) -> dict[str, dict]:
+        return {r["seed"]: r for r in rows if r["experiment"] == experiment and r["label"] == label}
+
+    def cell(maddpg: list[float], ps: list[float], digits: int = 2) -> str:
+        if len(maddpg) < 2 or len(ps) < 2:
+            return "n/a"
+        w = welch(maddpg, ps)
+        p = "< 0.001" if w["p"] < 0.001 else f"{w['p']:.3f}"
+        return f"{w['diff']:+.{digits}f} [{w['low']:+.{digits}f}, {w['high']:+.{digits}f}], p {p}"
+
+    lines = ["## Does MADDPG-PS lose nothing? (issue 13)", "",
+             "MADDPG-PS minus MADDPG under each condition; Welch's t over seeds, 95% interval. Final return: per agent,",
+             "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
+             "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
+             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median.", "",
+             "| condition | seeds | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    timing = []
+    for c in GAP_CONDITIONS:
+        ps, maddpg = runs(c.ps, "MADDPG-PS"), runs(c.maddpg, "MADDPG")
+        if not ps or not maddpg:
+            continue
+        scale = c.n_agents if c.team else 1
+        key = f"final_return_{c.class_name}"
+        a = [float(r[key]) / scale for r in maddpg.values()]
+        b = [float(r[key]) / scale for r in ps.values()]
+        env = next(iter(ps.values()))["env"]
+        metrics = []
+        for metric, name in GAP_METRICS.get(env, []):
+            ma = [float(r[metric]) for r in maddpg.values() if r.get(metric)]
+            mb = [float(r[metric]) for r in ps.values() if r.get(metric)]
+            if ma and mb:
+                p = welch(ma, mb)["p"] if len(ma) > 1 and len(mb) > 1 else float("nan")
+                metrics.append(f"{name} {statistics.mean(ma):.2f} -> {statistics.mean(mb):.2f} "
+                               f"({'p < 0.001' if p < 0.001 else f'p {p:.3f}'})")
+        ratios = [float(ps[s]["seconds_per_1000_episodes"]) / float(maddpg[s]["seconds_per_1000_episodes"])
+                  for s in ps if s in maddpg]
+        episodes = next(iter(ps.values()))["episodes"]
+        ratio = f"{statistics.median(ratios):.3f}" if ratios else ""
+        lines.append(f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
+                     f"{'; '.join(metrics)} | {ratio} |")
+        # time to a target: MADDPG's mean return at 80% of its budget (the 1000 episodes ending there)
+        m_curves = run_curves(curves, c.maddpg, "MADDPG", c.class_name)
+        p_curves = run_curves(curves, c.ps, "MADDPG-PS", c.class_name)
+        budget = int(episodes)
+        if all(e for _, e in m_curves.values()) and all(e for _, e in p_curves.values()) and m_curves and p_curves:
+            target = statistics.mean(window_mean(blocks, int(0.8 * budget) - 1000, int(0.8 * budget))
+                                     for blocks, _ in m_curves.values())
+            timing.append((c, target, {label: [time_to_target(blocks, elapsed, target, 10) for blocks, elapsed in cs.values()]
+                                       for label, cs in (("MADDPG", m_curves), ("MADDPG-PS", p_curves))}))
+    lines += ["", "### Time to a target return", "",
+              "Target: MADDPG's mean return per agent over the 1000 episodes that end at 80% of the budget (mean over",
+              "its seeds). A run reaches it at the first 100-episode block where its last-1000-episode mean does; the",
+              "time is its training seconds then (returns.csv, elapsed_seconds). Mean [95% t interval] over the seeds",
+              "that reach it.", "",
+              "| condition | target (per agent) | method | reached | episodes | seconds | seconds, MADDPG-PS / MADDPG |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for c, target, reached in timing:
+        scale = c.n_agents if c.team else 1
+        means = {}
+        for label, hits in reached.items():
+            done = [h for h in hits if h is not None]
+            if not done:
+                lines.append(f"| {c.name} | {target / scale:.2f} | {label} | 0 of {len(hits)} | | | |")
+                continue
+            episodes_mean = mean_interval([float(e) for e, _ in done])
+            seconds = mean_interval([s for _, s in done])
+            means[label] = seconds[0]
+            ratio = f"{means['MADDPG-PS'] / means['MADDPG']:.3f}" if label == "MADDPG-PS" and "MADDPG" in means else ""
+            lines.append(f"| {c.name} | {target / scale:.2f} | {label} | {len(done)} of {len(hits)} | "
+                         f"{episodes_mean[0]:.0f} [{episodes_mean[1]:.0f}, {episodes_mean[2]:.0f}] | "
+                         f"{seconds[0]:.0f} [{seconds[1]:.0f}, {seconds[2]:.0f}] | {ratio} |")
+    return lines + [""]
+
+
 def main() -> None:
     path = os.path.join(RESULTS, "runs.csv")
     if not os.path.exists(path):
@@ -165,7 +314,7 @@ def main() -> None:
         groups[(row["experiment"], row["label"])].append(row)
     lines = ["# Sweep results", "", "Generated by `python benchmarks/stats.py` from `benchmarks/results/runs.csv`.", ""]
     # time_n compares across N and the ablation against its own defaults: their own sections below
-    for experiment in sorted({e for e, _ in groups} - {"time_n", "ablation"}):
+    for experiment in sorted({e for e, _ in groups} - {"time_n", "ablation", "ablation_schedule"}):
         labels = sorted(label for e, label in groups if e == experiment)
         lines += [f"## {experiment}", ""]
         classes = sorted({k[len("final_return_"):] for r in rows if r["experiment"] == experiment
@@ -223,7 +372,7 @@ def main() -> None:
         lines.append("")
     curves_path = os.path.join(RESULTS, "curves.csv")
     curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
-    lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
+    lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves) + gap_lines(rows, curves)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))
