@@ -93,3 +93,20 @@ def test_stats_time_n_and_ablation_tables():
     assert "episodes 1001-2000" in text
     assert "| MADDPG (fig4_spread runs, same episodes) | 2 | -9.00 +/- 0.00 |" in text
     assert "| MADDPG-PS --alpha 1.0 | 3 | -13.00 +/- 1.00 | -2.00 [" in text
+
+
+def test_time_to_target_by_hand():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    # blocks of 100 episodes whose return climbs by 1 each; a trailing mean of 3 blocks
+    blocks = {end: end / 100 for end in range(100, 1001, 100)}  # 1, 2, ..., 10
+    elapsed = {end: end / 10 for end in blocks}  # 10 s per 100 episodes
+    means = stats.trailing_means(blocks, 3)
+    assert min(means) == 300 and means[300] == 2.0 and means[1000] == 9.0
+    # the trailing mean first reaches 5 at the block ending at 600 (mean of 4, 5, 6), 60 s in
+    assert stats.time_to_target(blocks, elapsed, 5.0, 3) == (600, 60.0)
+    assert stats.time_to_target(blocks, elapsed, 9.5, 3) is None
+    mean, low, high = stats.mean_interval([1.0, 2.0, 3.0])
+    # t(0.975; 2) = 4.303 from the tables, the standard error 1 / sqrt(3)
+    assert mean == 2.0 and abs(high - mean - 4.303 / 3 ** 0.5) < 1e-3 and abs((low + high) / 2 - 2.0) < 1e-12
