@@ -4,7 +4,8 @@
 
 speed_ps_2_3_4_5.json (benchmarks/speed.py)   -> benchmarks/results/speed.png
 curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig5_time.png,
-                                                 fig6_time.png, fig7_curves.png, time_n.png, ablation.png
+                                                 fig6_time.png, fig7_curves.png, time_n.png, ablation.png,
+                                                 gap.png (issue 13)
 Figures whose data is not there yet are skipped, with a line saying so.
 """
 
@@ -212,6 +213,85 @@ def plot_ablation() -> None:
     print(f"wrote {out}")
 
 
+def mean_band(ax, xs: np.ndarray, per_seed: list[np.ndarray], label: str, color: str | None, style: str = "-") -> None:
+    """Mean over seeds with its 95% t interval."""
+    values = np.array(per_seed)
+    mean = values.mean(axis=0)
+    half = t_quantile_975(len(values) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0 * mean
+    ax.plot(xs, mean, style, label=f"{label} ({len(values)} seeds)", color=color)
+    ax.fill_between(xs, mean - half, mean + half, alpha=0.2, color=color)
+
+
+def gap_series(rows: list[dict], experiment: str, label: str, scale: float) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per seed: block ends, returns per agent (divided by `scale`), training seconds."""
+    points: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
+    for r in rows:
+        if r["experiment"] == experiment and r["label"] == label and r["class"] == "agent" and r.get("elapsed_seconds"):
+            points[r["seed"]].append((int(r["episode"]), float(r["return"]) / scale, float(r["elapsed_seconds"])))
+    return {seed: tuple(np.array(column) for column in zip(*sorted(p))) for seed, p in points.items()}
+
+
+def plot_gap() -> None:
+    """Issue 13: the paper's budget and reward against episodes and against training seconds; the
+    same number of updates per step; every condition's difference with its interval."""
+    rows = read_csv("curves.csv")
+    runs = read_csv("runs.csv")
+    long = {label: gap_series(rows, "gap_spread60k_team", label, 3.0) for label in ("MADDPG", "MADDPG-PS")}
+    if not all(long.values()):
+        print("skip gap.png: no gap_spread60k_team curves in curves.csv")
+        return
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    for label, series in long.items():
+        episodes = next(iter(series.values()))[0]
+        smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731  (1000 episodes)
+        mean_band(axes[0, 0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, COLORS[label])
+        grid = np.linspace(0, min(s[-1] for _, _, s in series.values()), 300)
+        mean_band(axes[0, 1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, COLORS[label])
+    axes[0, 0].set_xlabel("episode")
+    axes[0, 1].set_xlabel("training seconds (this machine, two runs at a time)")
+    for ax in axes[0]:
+        ax.set_ylabel("shared reward / 3, last-1000-episode mean")
+        ax.set_title("navigation N=3, the original's shared reward", fontsize=10)
+        ax.legend(fontsize=8)
+    ax = axes[1, 0]
+    for experiment, label, name, color, style in (("gap_spread_schedule", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
+                                                  ("gap_spread_schedule", "MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"], "-"),
+                                                  ("gap_spread_train33", "MADDPG-PS", "MADDPG-PS --train-every 33", "tab:green", "-")):
+        series = gap_series(rows, experiment, label, 1.0)
+        if not series:
+            continue
+        smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731
+        grid = np.linspace(0, min(s[-1] for _, _, s in series.values()), 300)
+        mean_band(ax, grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], name, color, style)
+    ax.set_xlabel("training seconds (this machine, two runs at a time)")
+    ax.set_ylabel("mpe2 return per agent, last-1000-episode mean")
+    ax.set_title("navigation N=3, 10000 episodes: updates per step", fontsize=10)
+    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    names, diffs, lows, highs = [], [], [], []
+    for condition in stats.GAP_CONDITIONS:
+        a = [float(r[f"final_return_{condition.class_name}"]) for r in runs if r["experiment"] == condition.maddpg and r["label"] == "MADDPG"]
+        b = [float(r[f"final_return_{condition.class_name}"]) for r in runs if r["experiment"] == condition.ps and r["label"] == "MADDPG-PS"]
+        if len(a) > 1 and len(b) > 1:
+            scale = condition.n_agents if condition.team else 1
+            w = stats.welch([x / scale for x in a], [x / scale for x in b])
+            names.append(condition.name.split(":")[0] if len(condition.name) > 40 else condition.name)
+            diffs.append(w["diff"])
+            lows.append(w["low"])
+            highs.append(w["high"])
+    y = np.arange(len(names))[::-1]
+    ax.errorbar(diffs, y, xerr=[np.array(diffs) - lows, np.array(highs) - diffs], fmt="o", color="black", capsize=3)
+    ax.axvline(0, color="gray", linestyle=":")
+    ax.set_yticks(y, names, fontsize=7)
+    ax.set_xlabel("MADDPG-PS - MADDPG, final return per agent [95%]")
+    ax.set_title("every condition (stats.md)", fontsize=10)
+    fig.suptitle("Does MADDPG-PS lose nothing? (issue 13)", fontsize=11)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, "gap.png")
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 if __name__ == "__main__":
     plot_speed()
     plot_curves([("fig4_spread", "agent", "cooperative navigation, N=3"),
@@ -230,3 +310,4 @@ if __name__ == "__main__":
                 "fig7_curves.png", "Fig. 7: cooperative navigation with N agents")
     plot_time_n()
     plot_ablation()
+    plot_gap()
