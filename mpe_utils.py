@@ -196,7 +196,7 @@ class FastParallelEnv:
         return observations, rewards, terminations, truncations, infos
 
     def render(self) -> Any:
-        return self._parallel.render()
+        return self.raw.render()  # the wrappers' order check would not know of the raw env's reset
 
     def close(self) -> None:
         self._parallel.close()

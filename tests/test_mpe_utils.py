@@ -192,3 +192,14 @@ def test_fast_backend_clips_like_pettingzoo(caplog):
 def test_unknown_backend_is_one_clear_error():
     with pytest.raises(ConfigError, match="unknown --env-backend 'gym'; choose one of: fast, pettingzoo"):
         mpe_utils.make_env("simple_spread", {}, backend="gym")
+
+
+def test_fast_backend_renders_the_same_frames():
+    slow, fast = (mpe_utils.make_env("simple_spread", {}, render_mode="rgb_array", backend=b) for b in ("pettingzoo", "fast"))
+    slow.reset(seed=0)
+    fast.reset(seed=0)
+    assert np.array_equal(slow.render(), fast.render())
+    actions = {name: np.full(5, 0.3, np.float32) for name in slow.possible_agents}
+    slow.step(dict(actions))
+    fast.step(dict(actions))
+    assert np.array_equal(slow.render(), fast.render())
