@@ -31,7 +31,8 @@ import signal
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Literal, Optional
+from dataclasses import field as dataclass_field
+from typing import Any, Callable, Literal, Optional
 
 import numpy as np
 import torch
@@ -309,6 +310,16 @@ def replace_agent_action(joint_actions: torch.Tensor, agent_slice: slice, action
 def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) -> None:
     """tf.clip_by_norm on every gradient tensor on its own: g <- g * max_norm / max(||g||, max_norm).
     (Not torch's clip_grad_norm_, which scales all tensors by one global norm.)"""
+    for param in parameters:
+        if param.grad is not None:
+            param.grad.mul_(max_norm / param.grad.norm().clamp(min=max_norm))
+
+
+@torch.no_grad()
+def clip_grad_norm_per_tensor_fast_(parameters: list[torch.Tensor], max_norm: float) -> None:
+    """clip_grad_norm_per_tensor_ in two fused calls over all tensors instead of three small ops
+    per tensor: the hot path (about 2x faster per call here, 8% of a policy evolution at N=3),
+    tested equal to the plain function."""
     grads = [p.grad for p in parameters if p.grad is not None]
     norms = torch.stack(torch._foreach_norm(grads))
     scales = max_norm / norms.clamp(min=max_norm)
@@ -445,7 +456,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     qf_loss = critic_loss(q, y)
     critic_optimizers[i].zero_grad()
     qf_loss.backward()
-    clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
+    clip_grad_norm_per_tensor_fast_(list(critics[i].parameters()), args.grad_clip)
     critic_optimizers[i].step()
 
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
@@ -456,7 +467,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     actor_params = list(actors[i].parameters())
     actor_optimizers[i].zero_grad()
     pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
-    clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
+    clip_grad_norm_per_tensor_fast_(actor_params, args.grad_clip)
     actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update
@@ -473,7 +484,219 @@ def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str
     return None
 
 
-# ---------------------------------------------------------------------------- checkpoints
+# ---------------------------------------------------------------------------- the policy evolution
+def policy_evolution(buffer: ReplayBuffer, networks: dict[str, list[nn.Module]],
+                     optimizers: dict[str, list[torch.optim.Optimizer]], obs_slices: list[slice],
+                     action_slices: list[slice], action_parts: list[tuple[int, ...]],
+                     minibatch_rng: np.random.Generator, args: Args,
+                     device: torch.device) -> dict[int, tuple[float, float, float]]:
+    """[L9]-[L15] One policy evolution: every agent in order, each on its own minibatch (openai/maddpg
+    draws indices per agent), so that agent k's critic target already uses the target actors that
+    agents j < k have just soft-updated. Returns {agent: (critic loss, actor loss, mean Q)}."""
+    losses = {}
+    for i in range(len(networks["actor"])):  # [L9]
+        batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] agent i's own minibatch
+        losses[i] = update_agent(i, batch, networks["actor"], networks["critic"], networks["target_actor"],
+                                 networks["target_critic"], optimizers["actor"], optimizers["critic"],
+                                 obs_slices, action_slices, action_parts, args)  # [L11]-[L15]
+    return losses
+
+
+def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
+             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None,
+             reward: str = "env", id_features: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
+    """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
+    softmax(logits) per action part, without Gumbel noise.
+    env must be built with benchmark_data=True where the scenario has task metrics."""
+    names = [spec.name for spec in specs]
+    classes = mpe_utils.agent_classes(specs)
+    layouts = class_layouts_of(specs, classes)
+    weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    action_slices = slices_of([spec.action_dim for spec in specs])
+    returns = np.zeros((episodes, len(specs)))
+    metrics = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        episode_metrics: dict[str, float] = {}
+        for _ in range(max_cycles):
+            if frames is not None and episode == 0:
+                frames.append(env.render())
+            joint_action = act_joint(weights, joint_observation(obs, names, id_features), layouts, None)
+            obs, rewards, terminations, truncations, infos = env.step(
+                {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
+            returns[episode] += received_rewards(rewards, names, reward, env_id, env)
+            for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
+                episode_metrics[key] = episode_metrics.get(key, 0.0) + value
+            if any(terminations.values()) or any(truncations.values()):
+                break
+        metrics.append(episode_metrics)
+    return {
+        "episodes": episodes,
+        "action": "softmax(logits) per action part, no Gumbel noise",
+        "return_per_agent": {name: float(returns[:, i].mean()) for i, name in enumerate(names)},
+        "return_per_class": {c: float(returns[:, idx].mean()) for c, idx in classes.items()},
+        "team_return": float(returns.sum(axis=1).mean()),
+        "return_per_episode": returns.mean(axis=1).tolist(),  # mean over agents, one per episode
+        "task_metrics": mpe_utils.summarize_task_metrics(env_id, metrics, max_cycles),
+    }
+
+
+# ---------------------------------------------------------------------------- the run
+def train(args: Args) -> None:
+    """A whole run: the checks, the networks, the training loop [L1]-[L17], the end of the run. The
+    bookkeeping it calls (checkpoints, summaries, logs, signals) is below, under its own banner."""
+    args, checkpoint = checked_args(args)
+    seed_everything(args)
+    device = torch.device("cuda" if args.cuda else "cpu")
+    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend)
+    specs = mpe_utils.agent_specs(env)
+    env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
+    if checkpoint is not None:
+        guard(mpe_utils.check_env_config, checkpoint["env_config"], env_config, args.resume or args.evaluate)
+    names = [spec.name for spec in specs]
+    n_agents = len(specs)
+    classes = mpe_utils.agent_classes(specs)
+    # D7: under --agent-id the networks see every observation with its one-hot appended
+    id_features = agent_id_features(classes, n_agents) if args.agent_id else None
+    if id_features is not None:
+        specs = [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, id_features)]
+    obs_dims = [spec.obs_dim for spec in specs]
+    action_dims = [spec.action_dim for spec in specs]
+    action_parts = [spec.action_parts for spec in specs]
+    obs_slices, action_slices = slices_of(obs_dims), slices_of(action_dims)
+
+    # ---------------------------------------------------------------- networks
+    # Every network gets its own random initialization: openai/maddpg does not copy the online
+    # weights into the targets at the start.
+    actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
+    critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
+    target_actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
+    target_critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
+    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
+    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
+    # fused=True: the same Adam in one kernel per step instead of a dozen (2.5x faster here)
+    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
+    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
+    networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
+    optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
+    if args.evaluate:
+        evaluate_checkpoint(args, checkpoint, networks, specs, id_features)
+        return
+
+    buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
+    # DEVIATION D4: numpy generators instead of TF's and Python's `random`; the same draws in law
+    # (uniform noise for the Gumbel samples; minibatch indices uniform with replacement)
+    rngs = {"action": np.random.default_rng([args.seed, 0]),  # exploration noise [L2]
+            "minibatch": np.random.default_rng([args.seed, 1])}  # minibatch indices [L10]
+    run = open_run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs)
+    stop = StopRequest()
+    print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
+          + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
+          + f"; {args.total_episodes} episodes; run directory {run.run_dir}", flush=True)
+    class_layouts = class_layouts_of(specs, classes)
+    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    obs_dict = reset_env(env, args, checkpoint)  # [L3]
+    state, status = run.state, "finished"
+    progress = Progress(run)
+    try:
+        while state.episode < args.total_episodes:  # [L1]
+            obs = joint_observation(obs_dict, names, id_features)
+            episode_return = np.zeros(n_agents)
+            for step in range(args.max_cycles):  # [L4]
+                # [L5] a_i = Gumbel-Softmax sample of mu_i(o_i)
+                joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
+                # [L6]
+                next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
+                    {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
+                next_obs = joint_observation(next_obs_dict, names, id_features)
+                rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
+                # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
+                # done was always False); no scenario here terminates, so this changes nothing
+                terminated = any(terminations.values())
+                # [L7] the time limit (truncation) is not stored: it bootstraps
+                buffer.add(obs, joint_action, rewards, next_obs, terminated)
+                obs = next_obs  # [L8]
+                episode_return += rewards
+                state.global_step += 1
+
+                if buffer.size >= args.learning_starts and state.global_step % args.train_every == 0:
+                    update_start = time.perf_counter()
+                    losses = policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, action_parts,
+                                              rngs["minibatch"], args, device)  # [L9]-[L15]
+                    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+                    state.policy_evolution_seconds += time.perf_counter() - update_start
+                    state.policy_evolutions += 1
+                    check_finite(losses, networks, names, state.global_step)
+                    progress.log_losses(losses)
+
+                if terminated or any(truncations.values()):
+                    break
+
+            progress.end_episode(episode_return)
+            if stop.signals:
+                status = "interrupted"
+                break
+            if args.checkpoint_every and state.episode % args.checkpoint_every == 0 and state.episode < args.total_episodes:
+                run.checkpoint()
+            if state.episode < args.total_episodes:
+                obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
+    except NonFiniteError as error:
+        run.fail(error)
+    finish_run(run, status, specs, id_features)
+
+
+# ============================================================================ run bookkeeping (not the algorithm)
+# Checking flags against a checkpoint, the run directory, checkpoints, returns.csv, summary.json,
+# signals, progress and TensorBoard logs. train() calls these; none of it changes a number.
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def guard(function: Callable[..., Any], *arguments: Any) -> Any:
+    """function(*arguments), with a ConfigError turned into one `error:` line and exit status 2."""
+    try:
+        return function(*arguments)
+    except ConfigError as error:
+        fail(str(error))
+
+
+def format_duration(seconds: float) -> str:
+    seconds = int(max(seconds, 0))
+    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+
+
+def slices_of(sizes: list[int]) -> list[slice]:
+    """Consecutive slices of the given sizes: each agent's columns in a joint row."""
+    offsets = np.cumsum([0] + sizes)
+    return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
+
+
+def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
+    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
+    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
+    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
+            for idx in classes.values()]
+
+
+def seed_everything(args: Args) -> None:
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+
+
+def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str],
+                 global_step: int) -> None:
+    """NonFiniteError naming the first agent whose loss is NaN or infinite, and its bad network."""
+    bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
+    if bad_agents:
+        bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
+        raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
+                             f"of agent {names[bad_agents[0]]} at env step {global_step}")
+
+
 def atomic_write_bytes(path: str, write: Any) -> None:
     """Write through a temporary file in the same folder, then rename: never half-written."""
     tmp = f"{path}.tmp{os.getpid()}"
@@ -506,66 +729,9 @@ def load_checkpoint(path: str) -> dict[str, Any]:
     return checkpoint
 
 
-def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
-    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
-    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
-    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
-            for idx in classes.values()]
-
-
-def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
-             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None,
-             reward: str = "env", id_features: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
-    """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
-    softmax(logits) per action part, without Gumbel noise.
-    env must be built with benchmark_data=True where the scenario has task metrics."""
-    names = [spec.name for spec in specs]
-    classes = mpe_utils.agent_classes(specs)
-    layouts = class_layouts_of(specs, classes)
-    weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
-    offsets = np.cumsum([0] + [spec.action_dim for spec in specs])
-    action_slices = [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(specs))]
-    returns = np.zeros((episodes, len(specs)))
-    metrics = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        episode_metrics: dict[str, float] = {}
-        for _ in range(max_cycles):
-            if frames is not None and episode == 0:
-                frames.append(env.render())
-            joint_action = act_joint(weights, joint_observation(obs, names, id_features), layouts, None)
-            obs, rewards, terminations, truncations, infos = env.step(
-                {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-            returns[episode] += received_rewards(rewards, names, reward, env_id, env)
-            for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
-                episode_metrics[key] = episode_metrics.get(key, 0.0) + value
-            if any(terminations.values()) or any(truncations.values()):
-                break
-        metrics.append(episode_metrics)
-    return {
-        "episodes": episodes,
-        "action": "softmax(logits) per action part, no Gumbel noise",
-        "return_per_agent": {name: float(returns[:, i].mean()) for i, name in enumerate(names)},
-        "return_per_class": {c: float(returns[:, idx].mean()) for c, idx in classes.items()},
-        "team_return": float(returns.sum(axis=1).mean()),
-        "return_per_episode": returns.mean(axis=1).tolist(),  # mean over agents, one per episode
-        "task_metrics": mpe_utils.summarize_task_metrics(env_id, metrics, max_cycles),
-    }
-
-
-def fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
-def format_duration(seconds: float) -> str:
-    seconds = int(max(seconds, 0))
-    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
-
-
-if __name__ == "__main__":
-    args = tyro.cli(Args)
-    # ---------------------------------------------------------------- checks, before anything is written
+def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
+    """The run's configuration and its checkpoint (--resume, --evaluate), checked before anything is
+    written: a resumed run keeps its checkpoint's flags, except RESUME_OVERRIDABLE ones."""
     try:
         validate_args(args)
         checkpoint = None
@@ -592,120 +758,187 @@ if __name__ == "__main__":
             args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
     except ConfigError as error:
         fail(str(error))
+    return args, checkpoint
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if args.cuda else "cpu")
 
-    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend)
-    specs = mpe_utils.agent_specs(env)
-    env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
-    if checkpoint is not None:
-        try:
-            mpe_utils.check_env_config(checkpoint["env_config"], env_config, args.resume or args.evaluate)
-        except ConfigError as error:
-            fail(str(error))
-    names = [spec.name for spec in specs]
-    n_agents = len(specs)
-    classes = mpe_utils.agent_classes(specs)
-    # D7: under --agent-id the networks see every observation with its one-hot appended
-    id_features = agent_id_features(classes, n_agents) if args.agent_id else None
-    if id_features is not None:
-        specs = [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, id_features)]
-    obs_dims = [spec.obs_dim for spec in specs]
-    action_dims = [spec.action_dim for spec in specs]
-    action_parts = [spec.action_parts for spec in specs]
-    obs_offsets, action_offsets = np.cumsum([0] + obs_dims), np.cumsum([0] + action_dims)
-    obs_slices = [slice(int(obs_offsets[i]), int(obs_offsets[i + 1])) for i in range(n_agents)]
-    action_slices = [slice(int(action_offsets[i]), int(action_offsets[i + 1])) for i in range(n_agents)]
+def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dict[str, list[torch.optim.Optimizer]]],
+                  state: dict[str, Any]) -> None:
+    """A checkpoint's networks (and, given `optimizers`, their Adam states) into the run's."""
+    try:
+        for kind, nets in networks.items():
+            for net, net_state in zip(nets, state[kind], strict=True):
+                net.load_state_dict(net_state)
+        for kind, opts in (optimizers or {}).items():
+            for opt, opt_state in zip(opts, state[f"{kind}_optimizers"], strict=True):
+                opt.load_state_dict(opt_state)
+    except (RuntimeError, ValueError, KeyError) as error:
+        fail(f"the checkpoint's networks do not fit this configuration ({str(error).splitlines()[0]})")
 
-    # ---------------------------------------------------------------- networks
-    # Every network gets its own random initialization: openai/maddpg does not copy the online
-    # weights into the targets at the start.
-    actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    target_actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    target_critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
-    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
-    # fused=True: the same Adam in one kernel per step instead of a dozen (2.5x faster here)
-    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
-    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
-    networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
-    optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
 
-    def load_networks(state: dict[str, Any], with_optimizers: bool) -> None:
-        try:
-            for kind, nets in networks.items():
-                for net, net_state in zip(nets, state[kind], strict=True):
-                    net.load_state_dict(net_state)
-            if with_optimizers:
-                for kind, opts in optimizers.items():
-                    for opt, opt_state in zip(opts, state[f"{kind}_optimizers"], strict=True):
-                        opt.load_state_dict(opt_state)
-        except (RuntimeError, ValueError, KeyError) as error:
-            fail(f"the checkpoint's networks do not fit this configuration ({str(error).splitlines()[0]})")
+def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[str, list[nn.Module]],
+                        specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
+    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it."""
+    load_networks(networks, None, checkpoint)
+    eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
+                                  render_mode="rgb_array" if args.capture_video else None,
+                                  benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
+    frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+    result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
+                      frames, args.reward, id_features)
+    run_dir = os.path.dirname(os.path.abspath(args.evaluate))
+    print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
+    for class_name, value in result["return_per_class"].items():
+        print(f"  mean episode return per agent, class {class_name}: {value:.3f}")
+    for key, value in result["task_metrics"].items():
+        print(f"  {key}: {value:.3f}")
+    try:
+        write_json(os.path.join(run_dir, "evaluation.json"), {"checkpoint": args.evaluate, **result})
+        if frames:
+            os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
+            gif = os.path.join(run_dir, "videos", "evaluation.gif")
+            mpe_utils.write_gif(frames, gif)
+            print(f"  episode 0 written to {gif}")
+    except OSError as error:
+        fail(f"cannot write into {run_dir!r}: {error.strerror}")
 
-    # ---------------------------------------------------------------- evaluation mode
-    if args.evaluate:
-        load_networks(checkpoint, with_optimizers=False)
-        eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
-                                      render_mode="rgb_array" if args.capture_video else None,
-                                      benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
-        frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-        result = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed, args.env, args.max_cycles, frames,
-                          args.reward, id_features)
-        run_dir = os.path.dirname(os.path.abspath(args.evaluate))
-        print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
-        for class_name, value in result["return_per_class"].items():
-            print(f"  mean episode return per agent, class {class_name}: {value:.3f}")
-        for key, value in result["task_metrics"].items():
-            print(f"  {key}: {value:.3f}")
-        try:
-            write_json(os.path.join(run_dir, "evaluation.json"), {"checkpoint": args.evaluate, **result})
-            if frames:
-                os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
-                gif = os.path.join(run_dir, "videos", "evaluation.gif")
-                mpe_utils.write_gif(frames, gif)
-                print(f"  episode 0 written to {gif}")
-        except OSError as error:
-            fail(f"cannot write into {run_dir!r}: {error.strerror}")
-        sys.exit(0)
 
-    # ---------------------------------------------------------------- run directory (only now: input is valid)
-    buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
-    # DEVIATION D4: numpy generators instead of TF's and Python's `random`; the same draws in law
-    # (uniform noise for the Gumbel samples; minibatch indices uniform with replacement)
-    action_rng = np.random.default_rng([args.seed, 0])  # exploration noise [L2]
-    minibatch_rng = np.random.default_rng([args.seed, 1])  # minibatch indices [L10]
-    global_step, episode, wall_seconds, policy_evolution_seconds = 0, 0, 0.0, 0.0
-    episode_returns: list[np.ndarray] = []
-    episode_end_steps: list[int] = []
-    episode_elapsed: list[float] = []  # training seconds at each episode's end
-    policy_evolutions = 0
+@dataclass
+class RunState:
+    """What a run counts; a checkpoint keeps it beside the networks."""
+    global_step: int = 0
+    episode: int = 0
+    policy_evolutions: int = 0
+    wall_seconds: float = 0.0  # training time: first reset to last step, checkpoint writes excluded
+    policy_evolution_seconds: float = 0.0
+    episode_returns: list[np.ndarray] = dataclass_field(default_factory=list)
+    episode_end_steps: list[int] = dataclass_field(default_factory=list)
+    episode_elapsed: list[float] = dataclass_field(default_factory=list)  # wall_seconds at each episode's end
+
+    def to_checkpoint(self, n_agents: int) -> dict[str, Any]:
+        return {"global_step": self.global_step, "episode": self.episode, "wall_seconds": self.wall_seconds,
+                "policy_evolution_seconds": self.policy_evolution_seconds, "policy_evolutions": self.policy_evolutions,
+                "episode_returns": torch.tensor(np.array(self.episode_returns).reshape(-1, n_agents)),
+                "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
+                "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64)}
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: dict[str, Any]) -> "RunState":
+        return cls(global_step=checkpoint["global_step"], episode=checkpoint["episode"],
+                   policy_evolutions=checkpoint["policy_evolutions"], wall_seconds=checkpoint["wall_seconds"],
+                   policy_evolution_seconds=checkpoint["policy_evolution_seconds"],
+                   episode_returns=list(checkpoint["episode_returns"].numpy()),
+                   episode_end_steps=checkpoint["episode_end_steps"].tolist(),
+                   episode_elapsed=checkpoint["episode_elapsed"].tolist())
+
+
+@dataclass
+class Run:
+    """A run's directory, its configuration, what it trains and what it has counted: what the
+    bookkeeping functions read and write."""
+    args: Args
+    run_dir: str
+    run_name: str
+    env: Any
+    env_config: dict[str, Any]
+    names: list[str]
+    classes: dict[str, list[int]]
+    networks: dict[str, list[nn.Module]]
+    optimizers: dict[str, list[torch.optim.Optimizer]]
+    buffer: ReplayBuffer
+    rngs: dict[str, np.random.Generator]
+    state: RunState
+    writer: Any = None
+    segment_start: float = 0.0  # when the current stretch of training time began
+
+    def clock(self) -> float:
+        """Training seconds so far, the stretch since segment_start included."""
+        return self.state.wall_seconds + time.perf_counter() - self.segment_start
+
+    def stop_clock(self) -> None:
+        self.state.wall_seconds = self.clock()
+        self.segment_start = time.perf_counter()
+
+    def save(self) -> str:
+        path = os.path.join(self.run_dir, "checkpoint.pt")
+        args = self.args
+        checkpoint = {
+            "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": self.env_config,
+            "run_name": self.run_name, "agent_names": self.names, "agent_classes": self.classes,
+            **{kind: [net.state_dict() for net in nets] for kind, nets in self.networks.items()},
+            **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in self.optimizers.items()},
+            **self.state.to_checkpoint(len(self.names)),
+            "rng": {**{name: rng.bit_generator.state for name, rng in self.rngs.items()},
+                    "torch": torch.get_rng_state(), "env": self.env.unwrapped.np_random.bit_generator.state,
+                    "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
+        }
+        if args.checkpoint_buffer:
+            checkpoint["buffer"] = self.buffer.state_dict()
+        atomic_write_bytes(path, lambda tmp: torch.save(checkpoint, tmp))
+        return path
+
+    def checkpoint(self) -> str:
+        """A checkpoint during training; writing it is not training time."""
+        self.stop_clock()
+        path = self.save()
+        self.segment_start = time.perf_counter()
+        return path
+
+    def write_returns_csv(self) -> None:
+        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means), with the
+        training seconds at its end (wall_seconds' clock), for curves against time."""
+        state = self.state
+
+        def write(tmp: str) -> None:
+            with open(tmp, "w") as f:
+                f.write(",".join(["episode", "env_step", "elapsed_seconds", *self.names]) + "\n")
+                for number, (end_step, elapsed, returns) in enumerate(
+                        zip(state.episode_end_steps, state.episode_elapsed, state.episode_returns), start=1):
+                    f.write(f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
+        atomic_write_bytes(os.path.join(self.run_dir, "returns.csv"), write)
+
+    def summary(self, status: str) -> dict[str, Any]:
+        args, state, names, n_agents = self.args, self.state, self.names, len(self.names)
+        returns = np.array(state.episode_returns[-1000:]).reshape(-1, n_agents)
+        final = returns.mean(axis=0) if len(returns) else np.full(n_agents, np.nan)
+        return {
+            "algorithm": ALGORITHM, "status": status, "run_name": self.run_name, "args": asdict(args),
+            "env_config": self.env_config, "agent_classes": self.classes,
+            "episodes": state.episode, "env_steps": state.global_step, "wall_seconds": state.wall_seconds,
+            "seconds_per_1000_episodes": state.wall_seconds / max(state.episode, 1) * 1000,
+            "policy_evolution_seconds": state.policy_evolution_seconds, "policy_evolutions": state.policy_evolutions,
+            "final_return_episodes": len(returns),
+            "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
+            "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
+            "final_team_return": float(final.sum()),
+            "torch_threads": args.torch_threads, "device": "cuda" if args.cuda else "cpu", "torch_version": torch.__version__,
+        }
+
+    def fail(self, error: Exception) -> None:
+        """A non-finite value: the returns and a `failed` summary are written, the last checkpoint kept."""
+        self.stop_clock()
+        self.writer.close()
+        self.write_returns_csv()
+        write_json(os.path.join(self.run_dir, "summary.json"), {**self.summary("failed"), "error": str(error)})
+        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept")
+
+
+def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any], names: list[str],
+             classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
+             optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
+             rngs: dict[str, np.random.Generator]) -> Run:
+    """The run directory (made only now: the input is valid), or the resumed run's with everything
+    its checkpoint holds restored; and its TensorBoard writer."""
     if args.resume:
-        run_dir = os.path.dirname(os.path.abspath(args.resume))
-        run_name = checkpoint["run_name"]
-        load_networks(checkpoint, with_optimizers=True)
-        global_step, episode = checkpoint["global_step"], checkpoint["episode"]
-        wall_seconds, policy_evolution_seconds = checkpoint["wall_seconds"], checkpoint["policy_evolution_seconds"]
-        episode_returns = list(checkpoint["episode_returns"].numpy())
-        episode_end_steps = checkpoint["episode_end_steps"].tolist()
-        episode_elapsed = checkpoint["episode_elapsed"].tolist()
-        policy_evolutions = checkpoint["policy_evolutions"]
-        action_rng.bit_generator.state = checkpoint["rng"]["action"]
-        minibatch_rng.bit_generator.state = checkpoint["rng"]["minibatch"]
+        run_dir, run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
+        load_networks(networks, optimizers, checkpoint)
+        state = RunState.from_checkpoint(checkpoint)
+        for name, rng in rngs.items():
+            rng.bit_generator.state = checkpoint["rng"][name]
         torch.set_rng_state(checkpoint["rng"]["torch"])
         if args.cuda and checkpoint["rng"]["torch_cuda"]:
             torch.cuda.set_rng_state_all(checkpoint["rng"]["torch_cuda"])
         if "buffer" in checkpoint:
-            try:
-                buffer.load_state_dict(checkpoint["buffer"])
-            except ConfigError as error:
-                fail(str(error))
+            guard(buffer.load_state_dict, checkpoint["buffer"])
     else:
         run_name = f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}"
         run_dir = os.path.join(args.output_dir, run_name)
@@ -713,6 +946,7 @@ if __name__ == "__main__":
             os.makedirs(run_dir)
         except OSError as error:
             fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
+        state = RunState()
     if not os.access(run_dir, os.W_OK):
         fail(f"the run directory {run_dir!r} is not writable")
 
@@ -724,197 +958,122 @@ if __name__ == "__main__":
         wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
                    config=vars(args), name=run_name, id=run_name, resume="allow", save_code=True)
     # purge_step drops events a killed run logged after its last checkpoint
-    writer = SummaryWriter(run_dir, purge_step=global_step if args.resume else None)
+    writer = SummaryWriter(run_dir, purge_step=state.global_step if args.resume else None)
     if not args.resume:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state, writer)
 
-    def save_checkpoint() -> str:
-        path = os.path.join(run_dir, "checkpoint.pt")
-        state = {
-            "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": env_config,
-            "run_name": run_name, "agent_names": names, "agent_classes": classes,
-            **{kind: [net.state_dict() for net in nets] for kind, nets in networks.items()},
-            **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in optimizers.items()},
-            "global_step": global_step, "episode": episode, "wall_seconds": wall_seconds,
-            "policy_evolution_seconds": policy_evolution_seconds,
-            "episode_returns": torch.tensor(np.array(episode_returns).reshape(-1, n_agents)),
-            "episode_end_steps": torch.tensor(episode_end_steps, dtype=torch.int64),
-            "episode_elapsed": torch.tensor(episode_elapsed, dtype=torch.float64), "policy_evolutions": policy_evolutions,
-            "rng": {"action": action_rng.bit_generator.state, "minibatch": minibatch_rng.bit_generator.state,
-                    "torch": torch.get_rng_state(), "env": env.unwrapped.np_random.bit_generator.state,
-                    "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
-        }
-        if args.checkpoint_buffer:
-            state["buffer"] = buffer.state_dict()
-        atomic_write_bytes(path, lambda tmp: torch.save(state, tmp))
-        return path
 
-    def write_returns_csv() -> None:
-        """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means), with the
-        training seconds at its end (wall_seconds' clock), for curves against time."""
-        def write(tmp: str) -> None:
-            with open(tmp, "w") as f:
-                f.write(",".join(["episode", "env_step", "elapsed_seconds", *names]) + "\n")
-                for number, (end_step, elapsed, returns) in enumerate(
-                        zip(episode_end_steps, episode_elapsed, episode_returns), start=1):
-                    f.write(f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
-        atomic_write_bytes(os.path.join(run_dir, "returns.csv"), write)
-
-    def summary(status: str) -> dict[str, Any]:
-        returns = np.array(episode_returns[-1000:]).reshape(-1, n_agents)
-        final = returns.mean(axis=0) if len(returns) else np.full(n_agents, np.nan)
-        return {
-            "algorithm": ALGORITHM, "status": status, "run_name": run_name, "args": asdict(args),
-            "env_config": env_config, "agent_classes": classes,
-            "episodes": episode, "env_steps": global_step, "wall_seconds": wall_seconds,
-            "seconds_per_1000_episodes": wall_seconds / max(episode, 1) * 1000,
-            "policy_evolution_seconds": policy_evolution_seconds, "policy_evolutions": policy_evolutions,
-            "final_return_episodes": len(returns),
-            "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
-            "final_return_per_class": {c: float(final[idx].mean()) for c, idx in classes.items()},
-            "final_team_return": float(final.sum()),
-            "torch_threads": args.torch_threads, "device": str(device), "torch_version": torch.__version__,
-        }
-
-    # Ctrl-C / SIGTERM: finish the current episode, then checkpoint and stop. A second one kills.
-    stop_signal: list[int] = []
-
-    def request_stop(signum: int, frame: Any) -> None:
-        if stop_signal:
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-        stop_signal.append(signum)
-        print(f"\n{signal.Signals(signum).name}: stopping after this episode (again to kill at once)", flush=True)
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-
-    # ---------------------------------------------------------------- training loop
-    print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
-          + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
-          + f"; {args.total_episodes} episodes; run directory {run_dir}", flush=True)
-    class_layouts = class_layouts_of(specs, classes)
-    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
-    obs_dict, _ = env.reset(seed=args.seed)  # [L3]
+def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """The first reset, seeded; a resumed run continues the env's random stream where it stopped."""
+    obs_dict, _ = env.reset(seed=args.seed)
     if args.resume:
-        # continue the env's random stream exactly where the checkpoint left it
         env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
         obs_dict, _ = env.reset()
-    status = "finished"
-    segment_start = time.perf_counter()
-    print_start, print_episode = segment_start, episode
-    last_log_step, last_log_time = global_step, segment_start
-    last_return_log_step, last_return_log_episode = global_step, episode
-    try:
-        while episode < args.total_episodes:  # [L1]
-            obs = joint_observation(obs_dict, names, id_features)
-            episode_return = np.zeros(n_agents)
-            for step in range(args.max_cycles):  # [L4]
-                # [L5] a_i = Gumbel-Softmax sample of mu_i(o_i)
-                joint_action = act_joint(acting_weights, obs, class_layouts, action_rng)
-                # [L6]
-                next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
-                next_obs = joint_observation(next_obs_dict, names, id_features)
-                rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
-                # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
-                # done was always False); no scenario here terminates, so this changes nothing
-                terminated = any(terminations.values())
-                # [L7] the time limit (truncation) is not stored: it bootstraps
-                buffer.add(obs, joint_action, rewards, next_obs, terminated)
-                obs = next_obs  # [L8]
-                episode_return += rewards
-                global_step += 1
+    return obs_dict
 
-                if buffer.size >= args.learning_starts and global_step % args.train_every == 0:
-                    policy_evolutions += 1
-                    update_start = time.perf_counter()
-                    losses = {}
-                    for i in range(n_agents):  # [L9]
-                        batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] own minibatch
-                        losses[i] = update_agent(i, batch, actors, critics, target_actors, target_critics,
-                                                 actor_optimizers, critic_optimizers, obs_slices, action_slices,
-                                                 action_parts, args)
-                    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
-                    policy_evolution_seconds += time.perf_counter() - update_start
-                    bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
-                    if bad_agents:
-                        bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
-                        raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
-                                             f"of agent {names[bad_agents[0]]} at env step {global_step}")
-                    if global_step - last_log_step >= args.log_every:
-                        for i, (qf_loss, pg_loss, q_mean) in losses.items():
-                            writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, global_step)
-                            writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, global_step)
-                            writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, global_step)
-                        now = time.perf_counter()
-                        writer.add_scalar("charts/SPS", (global_step - last_log_step) / (now - last_log_time), global_step)
-                        last_log_step, last_log_time = global_step, now
 
-                if terminated or any(truncations.values()):
-                    break
+class StopRequest:
+    """Ctrl-C / SIGTERM: the run finishes the current episode, then checkpoints and stops. A second
+    signal kills at once."""
 
-            episode += 1
-            episode_returns.append(episode_return)
-            episode_end_steps.append(global_step)
-            episode_elapsed.append(wall_seconds + time.perf_counter() - segment_start)
-            if global_step - last_return_log_step >= args.log_every:
-                # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
-                recent = np.array(episode_returns[-(episode - last_return_log_episode):])
-                writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), global_step)
-                for i, name in enumerate(names):
-                    writer.add_scalar(f"charts/episodic_return/{name}", recent[:, i].mean(), global_step)
-                for class_name, indices in classes.items():
-                    writer.add_scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean(), global_step)
-                last_return_log_step, last_return_log_episode = global_step, episode
+    def __init__(self) -> None:
+        self.signals: list[int] = []
+        signal.signal(signal.SIGINT, self.request)
+        signal.signal(signal.SIGTERM, self.request)
 
-            if episode % args.print_every == 0 or episode == args.total_episodes:
-                now = time.perf_counter()
-                per_1000 = (now - print_start) / max(episode - print_episode, 1) * 1000
-                recent = np.array(episode_returns[-args.print_every:])
-                per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in classes.items())
-                print(f"episode {episode}/{args.total_episodes}  step {global_step}  return/agent: {per_class}  "
-                      f"{per_1000:.1f} s/1000 ep  left {format_duration(per_1000 * (args.total_episodes - episode) / 1000)}",
-                      flush=True)
-                print_start, print_episode = now, episode
-            if stop_signal:
-                status = "interrupted"
-                break
-            if args.checkpoint_every and episode % args.checkpoint_every == 0 and episode < args.total_episodes:
-                wall_seconds += time.perf_counter() - segment_start
-                save_checkpoint()
-                segment_start = time.perf_counter()  # checkpoint writing is not training time
-            if episode < args.total_episodes:
-                obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
-    except NonFiniteError as error:
-        wall_seconds += time.perf_counter() - segment_start
-        writer.close()
-        write_returns_csv()
-        write_json(os.path.join(run_dir, "summary.json"), {**summary("failed"), "error": str(error)})
-        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept")
-    wall_seconds += time.perf_counter() - segment_start
+    def request(self, signum: int, frame: Any) -> None:
+        if self.signals:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        self.signals.append(signum)
+        print(f"\n{signal.Signals(signum).name}: stopping after this episode (again to kill at once)", flush=True)
 
-    # ---------------------------------------------------------------- end of run
-    result = summary(status)
+
+class Progress:
+    """The terminal's progress lines and the TensorBoard scalars, at their own intervals."""
+
+    def __init__(self, run: Run):
+        self.run = run
+        run.segment_start = time.perf_counter()
+        self.print_start, self.print_episode = run.segment_start, run.state.episode
+        self.last_log_step, self.last_log_time = run.state.global_step, run.segment_start
+        self.last_return_log_step, self.last_return_log_episode = run.state.global_step, run.state.episode
+
+    def log_due(self) -> bool:
+        return self.run.state.global_step - self.last_log_step >= self.run.args.log_every
+
+    def log_losses(self, losses: dict[int, tuple[float, float, float]]) -> None:
+        """Losses per agent and SPS, every --log-every environment steps."""
+        if not self.log_due():
+            return
+        writer, step, names = self.run.writer, self.run.state.global_step, self.run.names
+        for i, (qf_loss, pg_loss, q_mean) in losses.items():
+            writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, step)
+            writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, step)
+            writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, step)
+        now = time.perf_counter()
+        writer.add_scalar("charts/SPS", (step - self.last_log_step) / (now - self.last_log_time), step)
+        self.last_log_step, self.last_log_time = step, now
+
+    def end_episode(self, episode_return: np.ndarray) -> None:
+        """The episode's return into the run's lists, the mean returns to TensorBoard every
+        --log-every steps, a progress line every --print-every episodes."""
+        run, state, args = self.run, self.run.state, self.run.args
+        state.episode += 1
+        state.episode_returns.append(episode_return)
+        state.episode_end_steps.append(state.global_step)
+        state.episode_elapsed.append(run.clock())
+        if state.global_step - self.last_return_log_step >= args.log_every:
+            # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
+            recent = np.array(state.episode_returns[-(state.episode - self.last_return_log_episode):])
+            run.writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), state.global_step)
+            for i, name in enumerate(run.names):
+                run.writer.add_scalar(f"charts/episodic_return/{name}", recent[:, i].mean(), state.global_step)
+            for class_name, indices in run.classes.items():
+                run.writer.add_scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean(),
+                                      state.global_step)
+            self.last_return_log_step, self.last_return_log_episode = state.global_step, state.episode
+        if state.episode % args.print_every == 0 or state.episode == args.total_episodes:
+            now = time.perf_counter()
+            per_1000 = (now - self.print_start) / max(state.episode - self.print_episode, 1) * 1000
+            recent = np.array(state.episode_returns[-args.print_every:])
+            per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in run.classes.items())
+            print(f"episode {state.episode}/{args.total_episodes}  step {state.global_step}  return/agent: {per_class}  "
+                  f"{per_1000:.1f} s/1000 ep  left {format_duration(per_1000 * (args.total_episodes - state.episode) / 1000)}",
+                  flush=True)
+            self.print_start, self.print_episode = now, state.episode
+
+
+def finish_run(run: Run, status: str, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
+    """The end of a run: the checkpoint (interrupted, --save-model, --checkpoint-every), the
+    noise-free evaluation of a finished run (--save-model, --capture-video), returns.csv, summary.json."""
+    run.stop_clock()
+    args, state = run.args, run.state
+    result = run.summary(status)
     if status == "interrupted" or args.save_model or args.checkpoint_every:
-        path = save_checkpoint()
+        path = run.save()
         print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status == "interrupted" else ""))
     if status == "finished" and (args.save_model or args.capture_video):
         eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
                                       render_mode="rgb_array" if args.capture_video else None,
                                       benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
-        frames = [] if args.capture_video else None
-        result["evaluation"] = evaluate(eval_env, actors, specs, args.eval_episodes, args.seed + 10_000,
+        frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+        result["evaluation"] = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + 10_000,
                                         args.env, args.max_cycles, frames, args.reward, id_features)
         for class_name, value in result["evaluation"]["return_per_class"].items():
-            writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, global_step)
+            run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, state.global_step)
         if frames:
-            os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
-            mpe_utils.write_gif(frames, os.path.join(run_dir, "videos", f"episode_{episode}.gif"))
-    writer.close()
-    write_returns_csv()
-    write_json(os.path.join(run_dir, "summary.json"), result)
-    print(f"{status}: {episode} episodes, {global_step} steps, {result['seconds_per_1000_episodes']:.1f} s/1000 episodes; "
-          f"final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
-          + f"; summary in {os.path.join(run_dir, 'summary.json')}")
-    env.close()
+            os.makedirs(os.path.join(run.run_dir, "videos"), exist_ok=True)
+            mpe_utils.write_gif(frames, os.path.join(run.run_dir, "videos", f"episode_{state.episode}.gif"))
+    run.writer.close()
+    run.write_returns_csv()
+    write_json(os.path.join(run.run_dir, "summary.json"), result)
+    print(f"{status}: {state.episode} episodes, {state.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
+          f"s/1000 episodes; final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
+          + f"; summary in {os.path.join(run.run_dir, 'summary.json')}")
+    run.env.close()
+
+
+if __name__ == "__main__":
+    train(tyro.cli(Args))

@@ -289,7 +289,9 @@ def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
     summary = summary_of(run_dir)
     sharing = summary["sharing"]
     assert sharing["schedule_episodes"] == 10 and sharing["final_share_interval"] == 50  # the end of its schedule
-    # evolutions every 50 steps from step 200; the interval shrinks from 100 to 50 over the first 10
-    # episodes: first one share every other evolution, at the end one per evolution
-    assert summary["policy_evolutions"] == (20 * 25 - 200) // 50 + 1 == 7
-    assert 4 <= summary["shares"]["agent"] <= 7
+    # evolutions every 50 steps once the buffer holds 200: at steps 200 and 250, then (the buffer
+    # refills after a resume without it) at 450 and 500. The first evolution shares once; at 250 the
+    # interval is 55 (9 of 10 episodes): 50 steps carried; at 450 the schedule has ended (50): 250
+    # steps since the last share give 5 shares; at 500 one more
+    assert summary["policy_evolutions"] == 4
+    assert summary["shares"]["agent"] == 1 + 5 + 1

@@ -58,6 +58,20 @@ def test_clip_is_per_tensor_like_tf_clip_by_norm(algo):
     assert torch.allclose(small.grad, torch.tensor([0.3, 0.0]))  # a global norm would have shrunk it
 
 
+def test_fast_clip_equals_the_plain_one(algo):
+    torch.manual_seed(0)
+    critic = algo.Critic(6, 4, 8)
+    grads = [torch.randn_like(p) * scale for p, scale in zip(critic.parameters(), (0.1, 3.0, 0.2, 5.0, 0.01, 2.0))]
+    copies = []
+    for clip in (algo.clip_grad_norm_per_tensor_, algo.clip_grad_norm_per_tensor_fast_):
+        for p, g in zip(critic.parameters(), grads):
+            p.grad = g.clone()
+        clip(list(critic.parameters()), 0.5)
+        copies.append([p.grad.clone() for p in critic.parameters()])
+    assert all(torch.allclose(a, b, rtol=1e-6, atol=0) for a, b in zip(*copies))
+    assert any(torch.equal(a, g) for a, g in zip(copies[0], grads))  # the small ones untouched
+
+
 def test_soft_update_hand_values(algo):
     target, source = torch.nn.Linear(1, 1), torch.nn.Linear(1, 1)
     with torch.no_grad():

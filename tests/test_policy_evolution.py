@@ -1,0 +1,98 @@
+"""The policy evolution of each script, by hand: who takes a gradient step, who moves by sharing."""
+
+import copy
+import importlib
+
+import numpy as np
+import pytest
+import torch
+
+OBS, ACT = 4, 5
+
+
+def setup(module, n_agents, seed=0):
+    """Networks, optimizers and a filled buffer for n_agents of OBS observations and ACT actions."""
+    torch.manual_seed(seed)
+    joint_obs, joint_act = OBS * n_agents, ACT * n_agents
+    networks = {"actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
+                "critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)],
+                "target_actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
+                "target_critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)]}
+    optimizers = {kind: [torch.optim.Adam(net.parameters(), lr=0.01) for net in networks[kind]] for kind in ("actor", "critic")}
+    buffer = module.ReplayBuffer(100, [OBS] * n_agents, [ACT] * n_agents)
+    rng = np.random.default_rng(seed)
+    for _ in range(100):
+        buffer.add(rng.normal(size=joint_obs), rng.random(joint_act), rng.normal(size=n_agents), rng.normal(size=joint_obs), False)
+    slices = lambda size: [slice(size * i, size * (i + 1)) for i in range(n_agents)]  # noqa: E731
+    args = module.Args(batch_size=16, hidden_dim=16)
+    return networks, optimizers, buffer, slices(OBS), slices(ACT), [(ACT,)] * n_agents, args
+
+
+def flat(module):
+    return torch.cat([p.detach().flatten() for p in module.parameters()])
+
+
+def snapshot(networks):
+    return {kind: [flat(net) for net in nets] for kind, nets in networks.items()}
+
+
+def steps_taken(optimizers, kind, i):
+    state = optimizers[kind][i].state
+    return int(max((float(s["step"]) for s in state.values()), default=0))
+
+
+def test_maddpg_updates_every_agent_once_in_order():
+    maddpg = importlib.import_module("maddpg")
+    networks, optimizers, buffer, obs_slices, action_slices, parts, args = setup(maddpg, 3)
+    reference = copy.deepcopy((networks, optimizers))
+    before = snapshot(networks)
+    torch.manual_seed(7)  # the Gumbel noise of the target and policy actions
+    losses = maddpg.policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, parts,
+                                     np.random.default_rng(5), args, torch.device("cpu"))
+    assert sorted(losses) == [0, 1, 2] and all(len(values) == 3 for values in losses.values())
+    after = snapshot(networks)
+    for i in range(3):
+        assert steps_taken(optimizers, "actor", i) == 1 and steps_taken(optimizers, "critic", i) == 1
+        assert not torch.equal(before["actor"][i], after["actor"][i])
+        # [L15] each target moved by tau toward its freshly updated network
+        for kind in ("actor", "critic"):
+            expected = (1 - args.tau) * before[f"target_{kind}"][i] + args.tau * after[kind][i]
+            assert torch.allclose(after[f"target_{kind}"][i], expected, atol=1e-6)
+    # the same as update_agent on agents 0, 1, 2 in that order, each on its own draw of minibatch indices
+    ref_networks, ref_optimizers = reference
+    rng = np.random.default_rng(5)
+    torch.manual_seed(7)
+    for i in range(3):
+        batch = buffer.sample(args.batch_size, rng, torch.device("cpu"))
+        maddpg.update_agent(i, batch, ref_networks["actor"], ref_networks["critic"], ref_networks["target_actor"],
+                            ref_networks["target_critic"], ref_optimizers["actor"], ref_optimizers["critic"],
+                            obs_slices, action_slices, parts, args)
+    assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(ref_networks)[kind]))
+
+
+@pytest.mark.parametrize("due", [0, 1, 2])
+def test_maddpg_ps_draws_one_agent_updates_it_and_shares_it(due):
+    ps = importlib.import_module("maddpg_ps")
+    networks, optimizers, buffer, obs_slices, action_slices, parts, args = setup(ps, 5)
+    classes = {"agent": [0, 1, 2], "adversary": [3, 4]}  # only "agent" shares; "adversary" trains as in MADDPG
+    drawn = [0, 1, 2][np.random.default_rng(9).integers(3)]  # the draw of [Alg1 L8], from the same stream
+    before = snapshot(networks)
+    losses, shared = ps.policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, parts,
+                                         np.random.default_rng(5), args, torch.device("cpu"), classes, ["agent"],
+                                         {"agent": due}, np.random.default_rng(9))
+    after = snapshot(networks)
+    assert sorted(losses) == sorted([drawn, 3, 4])
+    # exactly the drawn agent of the sharing class takes a gradient step; both of the other class do
+    for i in range(5):
+        expected_steps = 1 if i in (drawn, 3, 4) else 0
+        assert steps_taken(optimizers, "actor", i) == expected_steps == steps_taken(optimizers, "critic", i)
+    assert shared == ({"agent": {"source": drawn, "shares": due, "seconds": shared["agent"]["seconds"]}} if due else {})
+    # classmates move by alpha toward the drawn agent, `due` times: gap * (1 - alpha)^due, all four networks
+    for kind in after:
+        for k in (0, 1, 2):
+            if k == drawn:
+                continue
+            expected = after[kind][drawn] + (1 - args.alpha) ** due * (before[kind][k] - after[kind][drawn])
+            assert torch.allclose(after[kind][k], expected, atol=1e-6), (kind, k)
+    # the other class is not shared: its two agents stay apart
+    assert not torch.allclose(after["actor"][3], after["actor"][4])
