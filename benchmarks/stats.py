@@ -155,6 +155,42 @@ def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def ablation_schedule_lines(rows: list[dict]) -> list[str]:
+    """The schedule rows again with the remainder carried (issue 13.2), beside the ablation's rows
+    of the same flags from before the fix."""
+    runs = [r for r in rows if r["experiment"] == "ablation_schedule"]
+    if not runs:
+        return []
+    episodes = int(runs[0]["episodes"])
+    sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
+    lines = [f"## ablation_schedule: the schedule with its remainder carried (simple_spread N=3, {episodes} episodes)", "",
+             "Final return per agent (last 1000 episodes), mean +/- std over seeds; shares per policy evolution from",
+             "summary.json; the ablation's rows of the same flags ran before the fix (one share per evolution for any",
+             "interval from 51 to 100 steps).", "",
+             "| configuration | seeds | final return | shares per policy evolution | before the fix (ablation) |",
+             "| --- | --- | --- | --- | --- |"]
+    # the same flags before the fix: the linear default; and the constant 100 for comparison
+    before = {"MADDPG-PS linear 100->50, remainder carried": "MADDPG-PS defaults"}
+    old: dict[str, list[float]] = defaultdict(list)
+    for r in rows:
+        if r["experiment"] == "ablation":
+            old[r["label"]].append(float(r["final_return_agent"]))
+    for label in dict.fromkeys(r["label"] for r in runs):
+        mine = [r for r in runs if r["label"] == label]
+        final = [float(r["final_return_agent"]) for r in mine]
+        per = [float(r["shares_agent"]) / float(r["policy_evolutions"]) for r in mine if r.get("shares_agent")]
+        reference = old.get(before.get(label, ""), [])
+        versus = (f"{statistics.mean(reference):.2f} +/- {sd(reference):.2f}; carried minus before: "
+                  f"{fmt_welch(reference, final)}") if reference else ""
+        lines.append(f"| {label} | {len(final)} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
+                     f"{statistics.mean(per) if per else float('nan'):.3f} | {versus} |")
+    constant = old.get("MADDPG-PS --share-schedule constant", [])
+    if constant:
+        lines.append(f"| (ablation) constant 100, one share per evolution | {len(constant)} | "
+                     f"{statistics.mean(constant):.2f} +/- {sd(constant):.2f} | 1.000 | |")
+    return lines + [""]
+
+
 # ---------------------------------------------------------------- issue 13: does MADDPG-PS lose nothing?
 # One row per condition: MADDPG-PS's runs against MADDPG's with the same options. Where an option is
 # MADDPG-PS's own, MADDPG's runs are another experiment's of the same code (maddpg.py gives the
@@ -243,7 +279,7 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
              "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
              "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
              "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median.", "",
-             "| condition | seeds | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
+             "| condition | seeds, PS vs MADDPG | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     timing = []
     for c in GAP_CONDITIONS:
@@ -372,7 +408,8 @@ def main() -> None:
         lines.append("")
     curves_path = os.path.join(RESULTS, "curves.csv")
     curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
-    lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves) + gap_lines(rows, curves)
+    lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
+    lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))

@@ -119,7 +119,7 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     # (the original's shared reward, the schedule with its remainder carried, the paper's budget),
     # and the candidate causes of the gap, each MADDPG-PS against MADDPG with the same options.
     # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is another
-    # experiment's runs (stats.py, GAP_CONDITIONS): maddpg.py gives them bit for bit.
+    # experiment's runs (stats.py, GAP_CONDITIONS), run by the same code in the same session.
     spread3 = ["--env", "simple_spread", "--n-agents", "3"]
     pair("gap_spread60k_team", [*spread3, "--reward", "team"], PS_DEFAULT, 60000, {"n_agents": 3})
     pair("gap_spread_team", [*spread3, "--reward", "team"], PS_DEFAULT, 10000, {"n_agents": 3})
@@ -269,6 +269,10 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
                "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
                "policy_evolution_seconds": summary["policy_evolution_seconds"],
                "sharing_seconds": summary.get("sharing_seconds", 0.0)}
+        if "policy_evolutions" in summary:  # summaries since issue 13 count them
+            row["policy_evolutions"] = summary["policy_evolutions"]
+            for class_name, count in summary.get("shares", {}).items():
+                row[f"shares_{class_name}"] = count
         for class_name, value in summary["final_return_per_class"].items():
             row[f"final_return_{class_name}"] = value
         for class_name, value in summary.get("evaluation", {}).get("return_per_class", {}).items():
