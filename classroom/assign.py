@@ -1,0 +1,227 @@
+"""The assignment kit: set the algorithm's steps as exercises, and grade a student's copy.
+
+    python classroom/assign.py list                                   # the functions that can be set
+    python classroom/assign.py make --functions critic_target share_within_class_ --out DIR
+    python classroom/assign.py grade DIR                              # tests of the set functions, then learning
+
+`make` writes a copy of the project into DIR in which each chosen function keeps its signature and
+docstring (with its equation) and its body is `raise NotImplementedError("exercise: ...")`, in
+maddpg.py and maddpg_ps.py alike, so that the sibling file does not hold the answer. DIR/assignment.json
+records what was set. `grade` runs, against DIR's code, the hand-value tests of each set function,
+each test in its own process with a time limit, then one short training run per script that must
+still learn (tests/test_learning.py), and prints a score table; it exits 0 only when all pass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPTS = ("maddpg.py", "maddpg_ps.py")
+# what a student copy holds: the project without its results, benchmarks and history
+COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pytest.ini", "tests", "classroom")
+# per test: a solution that hangs fails its line and the grader goes on (ASSIGN_TEST_SECONDS sets it)
+TEST_SECONDS = float(os.environ.get("ASSIGN_TEST_SECONDS", "120"))
+LEARNING_SECONDS = 600
+
+
+@dataclass(frozen=True)
+class Exercise:
+    name: str
+    implements: str  # the equation or algorithm line
+    tests: tuple[str, ...]  # pytest node ids, relative to the project root
+    # a fused twin on the hot path: in a student copy its body calls the exercise instead
+    fast_twin: str | None = None
+
+
+EXERCISES = [
+    Exercise("gumbel_softmax_sample", "MADDPG [L5]: a = softmax(logits - log(-log u)), per action part",
+             ("tests/test_units.py::test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part",
+              "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits")),
+    Exercise("critic_target", "MADDPG [L11], Eq. (6): y = r_i + gamma * Q'_i(x', a')",
+             ("tests/test_units.py::test_critic_target_hand_values",)),
+    Exercise("critic_loss", "MADDPG [L12], Eq. (5): mean((Q_i(x, a) - y)^2)",
+             ("tests/test_units.py::test_critic_loss_is_mean_squared_error_without_half",)),
+    Exercise("actor_loss", "MADDPG [L13], Eq. (4): -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + c * mean(logits^2)",
+             ("tests/test_units.py::test_actor_loss_hand_values",)),
+    Exercise("replace_agent_action", "MADDPG [L13]: agent i's action from its policy, the others' from D",
+             ("tests/test_units.py::test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient",)),
+    Exercise("clip_grad_norm_per_tensor_", "openai/maddpg: tf.clip_by_norm on every gradient tensor",
+             ("tests/test_units.py::test_clip_is_per_tensor_like_tf_clip_by_norm",
+              "tests/test_units.py::test_fast_clip_equals_the_plain_one"), fast_twin="clip_grad_norm_per_tensor_fast_"),
+    Exercise("soft_update_", "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
+             ("tests/test_units.py::test_soft_update_hand_values",)),
+    Exercise("policy_evolution", "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
+             ("tests/test_policy_evolution.py",)),
+    Exercise("shares_due", "MADDPG-PS [Alg1 L12]: shares due, the remainder carried (I3, I4)",
+             ("tests/test_ps.py::test_shares_due_counts_intervals_and_carries_the_remainder",
+              "tests/test_ps.py::test_any_interval_is_kept_on_average")),
+    Exercise("share_interval", "MADDPG-PS [Alg1 L12]: the interval's schedule (I4)",
+             ("tests/test_ps.py::test_share_interval_schedule",
+              "tests/test_ps.py::test_linear_schedule_ramps_from_one_share_per_evolution_to_two")),
+    Exercise("share_within_class_", "MADDPG-PS [Alg1 L13]-[Alg1 L15]: theta_k <- a theta_i + (1 - a) theta_k",
+             ("tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
+              "tests/test_ps.py::test_alpha_zero_changes_nothing",
+              "tests/test_ps.py::test_soft_sharing_hand_values",
+              "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
+              "tests/test_ps.py::test_share_noise_is_added_to_what_each_agent_receives",
+              "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
+              "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
+              "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters")),
+]
+BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
+
+
+class KitError(ValueError):
+    """Bad input: one line, exit status 2."""
+
+
+def functions_of(path: str) -> dict[str, ast.FunctionDef]:
+    with open(path) as f:
+        tree = ast.parse(f.read())
+    return {node.name: node for node in tree.body if isinstance(node, ast.FunctionDef)}
+
+
+def scripts_defining(name: str, root: str = ROOT) -> list[str]:
+    return [script for script in SCRIPTS if name in functions_of(os.path.join(root, script))]
+
+
+def blank_function(source: str, name: str, body: str) -> str:
+    """`source` with the body of top-level function `name` replaced by `body` (indented lines), its
+    decorators, signature and docstring kept."""
+    node = functions_of_source(source)[name]
+    lines = source.splitlines(keepends=True)
+    first_body = node.body[0]
+    keep_until = first_body.end_lineno if isinstance(first_body, ast.Expr) and isinstance(
+        getattr(first_body, "value", None), ast.Constant) and isinstance(first_body.value.value, str) else node.body[0].lineno - 1
+    return "".join(lines[:keep_until]) + body + "".join(lines[node.end_lineno:])
+
+
+def functions_of_source(source: str) -> dict[str, ast.FunctionDef]:
+    return {node.name: node for node in ast.parse(source).body if isinstance(node, ast.FunctionDef)}
+
+
+def check_names(names: list[str]) -> list[Exercise]:
+    unknown = [name for name in names if name not in BY_NAME]
+    if unknown or not names:
+        raise KitError(f"unknown exercise {' '.join(unknown) or '(none given)'}; choose among: {', '.join(BY_NAME)}")
+    return [BY_NAME[name] for name in dict.fromkeys(names)]
+
+
+def cmd_list() -> None:
+    print(f"{'function':30s} {'where':36s} {'implements':80s} tests")
+    for exercise in EXERCISES:
+        where = []
+        for script in scripts_defining(exercise.name):
+            where.append(f"{script}:{functions_of(os.path.join(ROOT, script))[exercise.name].lineno}")
+        print(f"{exercise.name:30s} {', '.join(where):36s} {exercise.implements:80s} {' '.join(exercise.tests)}")
+
+
+def cmd_make(names: list[str], out: str) -> None:
+    exercises = check_names(names)
+    if os.path.exists(out) and os.listdir(out):
+        raise KitError(f"--out {out!r} exists and is not empty; name a new folder")
+    os.makedirs(out, exist_ok=True)
+    for item in COPIED:
+        source = os.path.join(ROOT, item)
+        if os.path.isdir(source):
+            shutil.copytree(source, os.path.join(out, item), ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            shutil.copy2(source, os.path.join(out, item))
+    for script in SCRIPTS:
+        path = os.path.join(out, script)
+        with open(path) as f:
+            source = f.read()
+        for exercise in exercises:
+            defined = functions_of_source(source)
+            if exercise.name not in defined:
+                continue
+            indent = " " * (defined[exercise.name].body[0].col_offset)
+            source = blank_function(source, exercise.name,
+                                    f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
+            if exercise.fast_twin and exercise.fast_twin in functions_of_source(source):
+                twin = functions_of_source(source)[exercise.fast_twin]
+                arguments = ", ".join(arg.arg for arg in twin.args.args)
+                source = blank_function(source, exercise.fast_twin, f"{indent}return {exercise.name}({arguments})  # the exercise\n")
+        with open(path, "w") as f:
+            f.write(source)
+    with open(os.path.join(out, "assignment.json"), "w") as f:
+        json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
+    print(f"wrote a student copy to {out}: {', '.join(e.name for e in exercises)} to write; "
+          f"grade it with: python classroom/assign.py grade {out}")
+
+
+def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
+    """One pytest node id against `directory`'s code, in its own process."""
+    command = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", node]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    try:
+        result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return False, f"timed out after {timeout:.0f} s"
+    last = (result.stdout.strip().splitlines() or ["no output"])[-1]
+    return result.returncode == 0, last
+
+
+def cmd_grade(directory: str, training: bool) -> int:
+    path = os.path.join(directory, "assignment.json")
+    if not os.path.isfile(path):
+        raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make")
+    with open(path) as f:
+        exercises = check_names(json.load(f)["functions"])
+    rows, all_passed = [], True
+    for exercise in exercises:
+        results = [run_pytest(directory, node, TEST_SECONDS) for node in exercise.tests]
+        passed = sum(ok for ok, _ in results)
+        failures = [f"{node.split('::')[-1]}: {detail}" for node, (ok, detail) in zip(exercise.tests, results) if not ok]
+        rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
+        all_passed &= passed == len(results)
+    if training:
+        scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name, directory)})
+        for script in scripts:
+            ok, detail = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
+                                    LEARNING_SECONDS)
+            rows.append((f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
+                         [] if ok else [detail]))
+            all_passed &= ok
+    print(f"{'function':40s} {'tests':7s} verdict")
+    for name, score, verdict, failures in rows:
+        print(f"{name:40s} {score:7s} {verdict}")
+        for failure in failures:
+            print(f"    {failure}")
+    print("all passed" if all_passed else "not all passed")
+    return 0 if all_passed else 1
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="action", required=True)
+    sub.add_parser("list", help="the functions that can be set as exercises")
+    make = sub.add_parser("make", help="write a student copy with the chosen functions blanked")
+    make.add_argument("--functions", nargs="+", required=True, help="names from `list`")
+    make.add_argument("--out", required=True, help="a new folder for the student copy")
+    grade = sub.add_parser("grade", help="grade a student copy")
+    grade.add_argument("directory")
+    grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
+    args = parser.parse_args()
+    try:
+        if args.action == "list":
+            cmd_list()
+        elif args.action == "make":
+            cmd_make(args.functions, args.out)
+        else:
+            sys.exit(cmd_grade(args.directory, training=not args.skip_training))
+    except KitError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""The assignment kit: every exercise's tests fail on its blank and pass on the reference; a solved
+copy scores full marks; a wrong solution fails its function only; a hang is a failed line."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from helpers import ENV, ROOT
+
+sys.path.insert(0, os.path.join(ROOT, "classroom"))
+import assign  # noqa: E402
+
+ASSIGN = [sys.executable, os.path.join(ROOT, "classroom", "assign.py")]
+
+
+def kit(*args, timeout=900, env=None):
+    return subprocess.run([*ASSIGN, *args], capture_output=True, text=True, timeout=timeout, env=env or ENV, cwd=ROOT)
+
+
+def pytest_in(directory, nodes):
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *nodes], cwd=directory,
+                          capture_output=True, text=True, timeout=600, env=ENV)
+
+
+def put_function(directory, script, name, body):
+    """A student's answer: the body of `name` in directory/script replaced by `body`."""
+    path = os.path.join(directory, script)
+    with open(path) as f:
+        source = f.read()
+    with open(path, "w") as f:
+        f.write(assign.blank_function(source, name, body))
+
+
+def test_list_names_every_exercise_with_its_place_and_tests():
+    result = kit("list")
+    assert result.returncode == 0, result.stderr
+    for exercise in assign.EXERCISES:
+        line = next(line for line in result.stdout.splitlines() if line.startswith(exercise.name + " "))
+        assert exercise.tests[0] in line and ".py:" in line
+
+
+def test_reference_passes_every_exercises_tests():
+    nodes = [node for exercise in assign.EXERCISES for node in exercise.tests]
+    result = pytest_in(ROOT, nodes)
+    assert result.returncode == 0, result.stdout[-2000:]
+
+
+@pytest.mark.parametrize("exercise", assign.EXERCISES, ids=lambda e: e.name)
+def test_blank_fails_every_one_of_its_tests(exercise, tmp_path):
+    out = tmp_path / "student"
+    made = kit("make", "--functions", exercise.name, "--out", str(out))
+    assert made.returncode == 0, made.stderr
+    for script in assign.scripts_defining(exercise.name, ROOT):
+        with open(out / script) as f:
+            assert f'raise NotImplementedError("exercise: {exercise.name}' in f.read()
+    result = pytest_in(out, list(exercise.tests))
+    summary = result.stdout.strip().splitlines()[-1]
+    assert result.returncode != 0 and "failed" in summary and "passed" not in summary, summary
+
+
+def test_solved_copy_scores_full_marks(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "shares_due", "--out", str(out)).returncode == 0
+    shutil.copy(os.path.join(ROOT, "maddpg_ps.py"), out / "maddpg_ps.py")  # the student writes the reference
+    result = kit("grade", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "shares_due" in result.stdout and "training run: maddpg_ps.py learns" in result.stdout
+    assert "FAIL" not in result.stdout and result.stdout.strip().endswith("all passed")
+
+
+def test_wrong_solution_fails_that_function_only_and_a_hang_is_a_failed_line(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "soft_update_", "actor_loss", "--out", str(out)).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", "    return rewards + (1.0 - terminated) * next_q  # forgot gamma\n")
+        put_function(out, script, "soft_update_",
+                     "    for t, s in zip(target.parameters(), source.parameters()):\n        t.lerp_(s, tau)\n")
+        put_function(out, script, "actor_loss", "    while True:\n        pass\n")
+    result = kit("grade", str(out), "--skip-training", env={**ENV, "ASSIGN_TEST_SECONDS": "20"})
+    assert result.returncode == 1, result.stdout + result.stderr
+    verdicts = {line.split()[0]: line.split()[-1] for line in result.stdout.splitlines()
+                if line.split() and line.split()[0] in ("critic_target", "soft_update_", "actor_loss")}
+    assert verdicts == {"critic_target": "FAIL", "soft_update_": "pass", "actor_loss": "FAIL"}
+    assert "timed out after 20 s" in result.stdout
+
+
+def test_unknown_function_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "student"
+    result = kit("make", "--functions", "critic_target", "no_such_step", "--out", str(out))
+    assert result.returncode == 2 and not out.exists()
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: unknown exercise no_such_step; choose among: gumbel_softmax_sample")
+    assert "Traceback" not in result.stderr
