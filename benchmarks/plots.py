@@ -240,12 +240,13 @@ def plot_gap() -> None:
     if not all(long.values()):
         print("skip gap.png: no gap_spread60k_team curves in curves.csv")
         return
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     for label, series in long.items():
         episodes = next(iter(series.values()))[0]
         smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731  (1000 episodes)
         mean_band(axes[0, 0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, COLORS[label])
-        grid = np.linspace(0, min(s[-1] for _, _, s in series.values()), 300)
+        # from the first time every seed has a 1000-episode mean to the last time every seed has one
+        grid = np.linspace(max(s[9] for _, _, s in series.values()), min(s[-1] for _, _, s in series.values()), 300)
         mean_band(axes[0, 1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, COLORS[label])
     axes[0, 0].set_xlabel("episode")
     axes[0, 1].set_xlabel("training seconds (this machine, two runs at a time)")
@@ -261,7 +262,7 @@ def plot_gap() -> None:
         if not series:
             continue
         smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731
-        grid = np.linspace(0, min(s[-1] for _, _, s in series.values()), 300)
+        grid = np.linspace(max(s[9] for _, _, s in series.values()), min(s[-1] for _, _, s in series.values()), 300)
         mean_band(ax, grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], name, color, style)
     ax.set_xlabel("training seconds (this machine, two runs at a time)")
     ax.set_ylabel("mpe2 return per agent, last-1000-episode mean")
@@ -275,7 +276,7 @@ def plot_gap() -> None:
         if len(a) > 1 and len(b) > 1:
             scale = condition.n_agents if condition.team else 1
             w = stats.welch([x / scale for x in a], [x / scale for x in b])
-            names.append(condition.name.split(":")[0] if len(condition.name) > 40 else condition.name)
+            names.append(condition.short or condition.name)
             diffs.append(w["diff"])
             lows.append(w["low"])
             highs.append(w["high"])

@@ -28,9 +28,13 @@ def welch(a: list[float], b: list[float]) -> dict:
     (scipy.stats.ttest_ind with equal_var=False)."""
     from scipy import stats as scipy_stats
 
+    diff = statistics.mean(b) - statistics.mean(a)
+    if statistics.variance(a) == 0 and statistics.variance(b) == 0:  # scipy says nan; nothing to test
+        return {"diff": diff, "t": 0.0, "dof": float(len(a) + len(b) - 2), "p": 1.0 if diff == 0 else 0.0,
+                "low": diff, "high": diff}
     result = scipy_stats.ttest_ind(b, a, equal_var=False)
     interval = result.confidence_interval(0.95)
-    return {"diff": statistics.mean(b) - statistics.mean(a), "t": float(result.statistic), "dof": float(result.df),
+    return {"diff": diff, "t": float(result.statistic), "dof": float(result.df),
             "p": float(result.pvalue), "low": float(interval.low), "high": float(interval.high)}
 
 
@@ -193,8 +197,9 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
 
 # ---------------------------------------------------------------- issue 13: does MADDPG-PS lose nothing?
 # One row per condition: MADDPG-PS's runs against MADDPG's with the same options. Where an option is
-# MADDPG-PS's own, MADDPG's runs are another experiment's of the same code (maddpg.py gives the
-# same numbers for the same seed). "team": the shared reward is every agent's, so its returns are
+# MADDPG-PS's own, MADDPG's runs are another experiment's: gap_spread_schedule's (same code, same
+# session), or for chasing fig4_worldcomm's (older code on the PettingZoo backend: its time is not
+# comparable, so no time ratio). "team": the shared reward is every agent's, so its returns are
 # divided by N to put them on a per-agent scale (still not mpe2's reward: compare task metrics).
 @dataclass(frozen=True)
 class Condition:
@@ -204,20 +209,23 @@ class Condition:
     class_name: str = "agent"
     n_agents: int = 3
     team: bool = False
+    same_session: bool = True  # both methods' runs made by the same code in one sweep: times compare
+    short: str = ""  # the figure's label
 
 
 GAP_CONDITIONS = [
-    Condition("published (fig4_spread): mpe2 reward, schedule before the fix", "fig4_spread", "fig4_spread"),
-    Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule"),
-    Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True),
-    Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True),
-    Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True),
-    Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5),
-    Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid"),
-    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule"),
-    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule"),
-    Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6),
-    Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6),
+    Condition("published (fig4_spread): mpe2 reward, schedule before the fix", "fig4_spread", "fig4_spread", short="published N=3"),
+    Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule", short="remainder carried"),
+    Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True, short="shared reward"),
+    Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True, short="shared reward, 60000 ep"),
+    Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True, short="shared reward, N=5"),
+    Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5, short="published N=5"),
+    Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid", short="--agent-id"),
+    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule", short="--share-optimizer-state"),
+    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule", short="--train-every 33"),
+    Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6, short="published chasing"),
+    Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6,
+              same_session=False, short="chasing, aligned critics"),
 ]
 GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
                                  ("eval_mean_occupied_landmarks_per_step", "occupied")],
@@ -302,7 +310,7 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
         ratios = [float(ps[s]["seconds_per_1000_episodes"]) / float(maddpg[s]["seconds_per_1000_episodes"])
                   for s in ps if s in maddpg]
         episodes = next(iter(ps.values()))["episodes"]
-        ratio = f"{statistics.median(ratios):.3f}" if ratios else ""
+        ratio = f"{statistics.median(ratios):.3f}" if ratios and c.same_session else "n/a (MADDPG: older runs)"
         lines.append(f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
                      f"{'; '.join(metrics)} | {ratio} |")
         # time to a target: MADDPG's mean return at 80% of its budget (the 1000 episodes ending there)
@@ -318,7 +326,7 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
               "Target: MADDPG's mean return per agent over the 1000 episodes that end at 80% of the budget (mean over",
               "its seeds). A run reaches it at the first 100-episode block where its last-1000-episode mean does; the",
               "time is its training seconds then (returns.csv, elapsed_seconds). Mean [95% t interval] over the seeds",
-              "that reach it.", "",
+              "that reach it (so where not all do, the ratio compares different subsets of seeds).", "",
               "| condition | target (per agent) | method | reached | episodes | seconds | seconds, MADDPG-PS / MADDPG |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
     for c, target, reached in timing:

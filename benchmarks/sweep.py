@@ -119,7 +119,10 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     # (the original's shared reward, the schedule with its remainder carried, the paper's budget),
     # and the candidate causes of the gap, each MADDPG-PS against MADDPG with the same options.
     # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is another
-    # experiment's runs (stats.py, GAP_CONDITIONS), run by the same code in the same session.
+    # experiment's runs (stats.py, GAP_CONDITIONS): gap_spread_schedule's, of the same code and session,
+    # and for chasing fig4_worldcomm's (older code on the PettingZoo backend: returns only, no time).
+    # The published experiments above keep their run ids, but their MADDPG-PS runs were made with the
+    # share remainder dropped (before issue 13): run again, they give the carried schedule's results.
     spread3 = ["--env", "simple_spread", "--n-agents", "3"]
     pair("gap_spread60k_team", [*spread3, "--reward", "team"], PS_DEFAULT, 60000, {"n_agents": 3})
     pair("gap_spread_team", [*spread3, "--reward", "team"], PS_DEFAULT, 10000, {"n_agents": 3})
@@ -296,17 +299,24 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
                 for tag in accumulator.Tags()["scalars"]:
                     for event in accumulator.Scalars(tag):
                         scalar_rows.append({"run_id": run.run_id, "tag": tag, "step": event.step, "value": event.value})
+    # the earlier rows that the runs collected now replace: theirs, and any other run of the same
+    # (experiment, label, seed), e.g. a --scale smoke run of the same experiment
+    collected_keys = {(r["experiment"], r["label"], str(r["seed"])) for r in run_rows}
+    replaced = {r["run_id"] for r in run_rows}
+    if os.path.exists(os.path.join(RESULTS_DIR, "runs.csv")):
+        with open(os.path.join(RESULTS_DIR, "runs.csv"), newline="") as f:
+            replaced |= {r["run_id"] for r in csv.DictReader(f) if (r["experiment"], r["label"], r["seed"]) in collected_keys}
     # scalars.csv is gzipped: 30 MB as text for the whole matrix (pandas.read_csv reads it as is)
     for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv.gz", scalar_rows)):
         if not rows:
             continue
         opener = gzip.open if name.endswith(".gz") else open
         path = os.path.join(RESULTS_DIR, name)
-        # rows of runs that are not here (another machine, a cleaned sweep folder) are kept
-        collected = {row["run_id"] for row in rows}
+        # rows of runs that are not here (another machine, a cleaned sweep folder) are kept, unless a
+        # run collected now is the same (experiment, label, seed): one run per seed, the newest
         if os.path.exists(path):
             with opener(path, "rt", newline="") as f:
-                kept = [row for row in csv.DictReader(f) if row["run_id"] not in collected]
+                kept = [row for row in csv.DictReader(f) if row["run_id"] not in replaced]
             rows = kept + rows
         fields = list(dict.fromkeys(k for row in rows for k in row))
         with opener(path, "wt", newline="") as f:

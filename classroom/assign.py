@@ -7,9 +7,10 @@
 `make` writes a copy of the project into DIR in which each chosen function keeps its signature and
 docstring (with its equation) and its body is `raise NotImplementedError("exercise: ...")`, in
 maddpg.py and maddpg_ps.py alike, so that the sibling file does not hold the answer. DIR/assignment.json
-records what was set. `grade` runs, against DIR's code, the hand-value tests of each set function,
-each test in its own process with a time limit, then one short training run per script that must
-still learn (tests/test_learning.py), and prints a score table; it exits 0 only when all pass.
+records what was set. `grade` runs the project's own hand-value tests of each set function against
+DIR's two scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own
+process with a time limit, then one short training run per script that must still learn
+(tests/test_learning.py), and prints a score table; it exits 0 only when all pass.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -37,14 +39,27 @@ class Exercise:
     name: str
     implements: str  # the equation or algorithm line
     tests: tuple[str, ...]  # pytest node ids, relative to the project root
-    # a fused twin on the hot path: in a student copy its body calls the exercise instead
-    fast_twin: str | None = None
+    # functions that would give the answer away (a fused twin on the hot path, a numpy copy of the
+    # same step): in a student copy their bodies are replaced by these, which call the exercise
+    twins: tuple[tuple[str, str], ...] = ()
+
+
+ACT_NUMPY_THROUGH_THE_EXERCISE = """    hidden = obs[:, None, :]
+    for depth, (weight, bias) in enumerate(weights):
+        hidden = hidden @ weight + bias
+        if depth < len(weights) - 1:
+            hidden = np.maximum(hidden, 0.0)
+    # the student copy acts through the exercise (the reference's numpy sampler is not in it)
+    logits = torch.from_numpy(np.ascontiguousarray(hidden[:, 0, :], dtype=np.float32))
+    return gumbel_softmax_sample(logits, action_parts, noise=rng is not None).numpy()
+"""
 
 
 EXERCISES = [
     Exercise("gumbel_softmax_sample", "MADDPG [L5]: a = softmax(logits - log(-log u)), per action part",
              ("tests/test_units.py::test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part",
-              "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits")),
+              "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits"),
+             twins=(("act_numpy", ACT_NUMPY_THROUGH_THE_EXERCISE),)),
     Exercise("critic_target", "MADDPG [L11], Eq. (6): y = r_i + gamma * Q'_i(x', a')",
              ("tests/test_units.py::test_critic_target_hand_values",)),
     Exercise("critic_loss", "MADDPG [L12], Eq. (5): mean((Q_i(x, a) - y)^2)",
@@ -55,7 +70,8 @@ EXERCISES = [
              ("tests/test_units.py::test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient",)),
     Exercise("clip_grad_norm_per_tensor_", "openai/maddpg: tf.clip_by_norm on every gradient tensor",
              ("tests/test_units.py::test_clip_is_per_tensor_like_tf_clip_by_norm",
-              "tests/test_units.py::test_fast_clip_equals_the_plain_one"), fast_twin="clip_grad_norm_per_tensor_fast_"),
+              "tests/test_units.py::test_fast_clip_equals_the_plain_one"),
+             twins=(("clip_grad_norm_per_tensor_fast_", "    return clip_grad_norm_per_tensor_(parameters, max_norm)  # the exercise\n"),)),
     Exercise("soft_update_", "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
              ("tests/test_units.py::test_soft_update_hand_values",)),
     Exercise("policy_evolution", "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
@@ -146,10 +162,9 @@ def cmd_make(names: list[str], out: str) -> None:
             indent = " " * (defined[exercise.name].body[0].col_offset)
             source = blank_function(source, exercise.name,
                                     f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
-            if exercise.fast_twin and exercise.fast_twin in functions_of_source(source):
-                twin = functions_of_source(source)[exercise.fast_twin]
-                arguments = ", ".join(arg.arg for arg in twin.args.args)
-                source = blank_function(source, exercise.fast_twin, f"{indent}return {exercise.name}({arguments})  # the exercise\n")
+            for twin, body in exercise.twins:
+                if twin in functions_of_source(source):
+                    source = blank_function(source, twin, body)
         with open(path, "w") as f:
             f.write(source)
     with open(os.path.join(out, "assignment.json"), "w") as f:
@@ -170,12 +185,29 @@ def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
     return result.returncode == 0, last
 
 
+def grading_copy(directory: str, into: str) -> None:
+    """The project's own tests and environment code with the student's two scripts: a student's
+    edits to the tests in their copy do not count."""
+    for item in COPIED:
+        source = os.path.join(directory if item in SCRIPTS else ROOT, item)
+        if os.path.isdir(source):
+            shutil.copytree(source, os.path.join(into, item), ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        elif os.path.exists(source):
+            shutil.copy2(source, os.path.join(into, item))
+
+
 def cmd_grade(directory: str, training: bool) -> int:
     path = os.path.join(directory, "assignment.json")
     if not os.path.isfile(path):
         raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make")
     with open(path) as f:
         exercises = check_names(json.load(f)["functions"])
+    with tempfile.TemporaryDirectory() as grading:
+        grading_copy(directory, grading)
+        return grade_in(grading, exercises, training)
+
+
+def grade_in(directory: str, exercises: list[Exercise], training: bool) -> int:
     rows, all_passed = [], True
     for exercise in exercises:
         results = [run_pytest(directory, node, TEST_SECONDS) for node in exercise.tests]
@@ -184,7 +216,7 @@ def cmd_grade(directory: str, training: bool) -> int:
         rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
         all_passed &= passed == len(results)
     if training:
-        scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name, directory)})
+        scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name)})
         for script in scripts:
             ok, detail = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
                                     LEARNING_SECONDS)

@@ -87,6 +87,21 @@ def test_wrong_solution_fails_that_function_only_and_a_hang_is_a_failed_line(tmp
     assert "timed out after 20 s" in result.stdout
 
 
+def test_edited_tests_and_a_syntax_error_do_not_fool_or_crash_the_grader(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "gumbel_softmax_sample", "--out", str(out)).returncode == 0
+    with open(out / "maddpg.py") as f:
+        assert "np.log(-np.log" not in f.read()  # the numpy sampler, an answer, is not in the copy
+    with open(out / "tests" / "test_units.py", "a") as f:  # a student "fixes" the tests
+        f.write("\ndef test_critic_target_hand_values():\n    pass\n")
+    with open(out / "maddpg_ps.py", "a") as f:
+        f.write("\ndef broken(:\n")
+    result = kit("grade", str(out), "--skip-training")
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stdout + result.stderr
+    verdicts = {line.split()[0]: line.split()[-1] for line in result.stdout.splitlines() if line.split()}
+    assert verdicts["critic_target"] == "FAIL" and verdicts["gumbel_softmax_sample"] == "FAIL"
+
+
 def test_unknown_function_is_one_line_and_writes_nothing(tmp_path):
     out = tmp_path / "student"
     result = kit("make", "--functions", "critic_target", "no_such_step", "--out", str(out))

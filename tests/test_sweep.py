@@ -110,3 +110,34 @@ def test_time_to_target_by_hand():
     mean, low, high = stats.mean_interval([1.0, 2.0, 3.0])
     # t(0.975; 2) = 4.303 from the tables, the standard error 1 / sqrt(3)
     assert mean == 2.0 and abs(high - mean - 4.303 / 3 ** 0.5) < 1e-3 and abs((low + high) / 2 - 2.0) < 1e-12
+
+
+def test_collect_keeps_other_runs_and_replaces_the_same_seed(tmp_path):
+    """Rows of runs not on this machine stay; a run of the same (experiment, label, seed) replaces its
+    earlier row (one run per seed), whatever its budget."""
+    env = {**ENV, "SWEEP_ROOT": str(tmp_path)}
+    results = tmp_path / "results"
+    results.mkdir()
+    fields = ["experiment", "label", "script", "run_id", "seed", "final_return_agent"]
+    with open(results / "runs.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerow({"experiment": "fig4_tag", "label": "MADDPG", "script": "maddpg.py", "run_id": "elsewhere",
+                         "seed": "1", "final_return_agent": "-1"})
+        writer.writerow({"experiment": "fig4_spread", "label": "MADDPG", "script": "maddpg.py", "run_id": "old_budget",
+                         "seed": "1", "final_return_agent": "-2"})
+    tiny = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001"]
+    assert subprocess.run([*SWEEP, "run", *tiny], capture_output=True, text=True, env=env, timeout=300).returncode == 0
+    assert subprocess.run([*SWEEP, "collect", *tiny], capture_output=True, text=True, env=env, timeout=120).returncode == 0
+    with open(results / "runs.csv") as f:
+        ids = [r["run_id"] for r in csv.DictReader(f)]
+    assert "elsewhere" in ids and "old_budget" not in ids and len(ids) == 3
+
+
+def test_welch_of_constant_samples():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    same = stats.welch([2.0, 2.0, 2.0], [2.0, 2.0])
+    assert same["p"] == 1.0 and same["diff"] == 0.0 and same["low"] == same["high"] == 0.0
+    assert stats.welch([1.0, 1.0], [3.0, 3.0])["diff"] == 2.0
