@@ -52,6 +52,7 @@
 #  [L17] end for
 # As in openai/maddpg, [L9]-[L15] run once every `train_every` (100) environment steps, and each
 # agent's targets are soft-updated right after its own actor step, inside the [L9] loop.
+import hashlib
 import json
 import os
 import random
@@ -72,7 +73,8 @@ import mpe_utils
 from mpe_utils import ConfigError
 
 ALGORITHM = "maddpg_ps"
-CHECKPOINT_FORMAT = 2  # 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
+# 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
+CHECKPOINT_FORMAT = 3
 
 
 @dataclass
@@ -925,6 +927,39 @@ def atomic_write_bytes(path: str, write: Any) -> None:
             os.remove(tmp)
 
 
+def payload_digest(payload: Any) -> str:
+    """The SHA-256 of a checkpoint's contents, whatever torch's file layout: every key, string and
+    number, and every tensor's dtype, shape and bytes, in order. Saved beside them and recomputed
+    by load_checkpoint: torch.load checks no sum, so one changed byte would otherwise load as a
+    changed weight or random state, silently."""
+    digest = hashlib.sha256()
+
+    def feed(item: Any) -> None:
+        if isinstance(item, dict):
+            digest.update(b"{%d" % len(item))
+            for key, value in item.items():
+                feed(key)
+                feed(value)
+        elif isinstance(item, (list, tuple)):
+            digest.update(b"%s%d" % (b"[" if isinstance(item, list) else b"(", len(item)))
+            for value in item:
+                feed(value)
+        elif isinstance(item, torch.Tensor):
+            flat = item.detach().cpu().contiguous().reshape(-1)
+            digest.update(f"t{flat.dtype}{tuple(item.shape)}".encode())
+            digest.update(flat.view(torch.uint8).numpy())
+        elif isinstance(item, str):
+            data = item.encode("utf-8", "surrogatepass")
+            digest.update(b"s%d:" % len(data) + data)
+        elif item is None or isinstance(item, (bool, int, float)):
+            digest.update(f"{type(item).__name__}:{item!r};".encode())
+        else:
+            raise TypeError(f"a checkpoint cannot hold a {type(item).__name__}")
+
+    feed(payload)
+    return digest.hexdigest()
+
+
 def write_json(path: str, data: dict[str, Any]) -> None:
     def write(tmp: str) -> None:
         with open(tmp, "w") as f:
@@ -933,6 +968,10 @@ def write_json(path: str, data: dict[str, Any]) -> None:
 
 
 def load_checkpoint(path: str) -> dict[str, Any]:
+    """The checkpoint at `path`, its SHA-256 checked; a ConfigError naming the file otherwise."""
+    if os.path.isdir(path):
+        inside = os.path.join(path, "checkpoint.pt")
+        raise ConfigError(f"{path!r} is a directory, not a checkpoint" + (f"; pass {inside!r}" if os.path.isfile(inside) else ""))
     if not os.path.isfile(path):
         raise ConfigError(f"checkpoint {path!r} does not exist")
     try:
@@ -943,6 +982,14 @@ def load_checkpoint(path: str) -> dict[str, Any]:
         raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
     if checkpoint["format"] != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path!r} has checkpoint format {checkpoint['format']}; this version reads format {CHECKPOINT_FORMAT}")
+    saved_digest = checkpoint.pop("sha256", None)
+    try:
+        digest = payload_digest(checkpoint)
+    except TypeError:  # an edited byte can turn a value into another type
+        digest = None
+    if digest is None or digest != saved_digest:
+        raise ConfigError(f"{path!r} is corrupt: its contents do not match the SHA-256 saved with them; "
+                          f"use another checkpoint of the run or start it again")
     return checkpoint
 
 
@@ -1103,6 +1150,7 @@ class Run:
         }
         if args.checkpoint_buffer:
             checkpoint["buffer"] = self.buffer.state_dict()
+        checkpoint["sha256"] = payload_digest(checkpoint)  # load_checkpoint refuses a file that does not match
         atomic_write_bytes(path, lambda tmp: torch.save(checkpoint, tmp))
         return path
 

@@ -6,6 +6,7 @@ import io
 import json
 import os
 import runpy
+import signal
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -52,6 +53,8 @@ def run_in_process(script: str, *args: str, output_dir: str | None = None) -> Si
     argv = [script, *args] + (["--output-dir", str(output_dir)] if output_dir is not None else [])
     stdout, stderr = io.StringIO(), io.StringIO()
     saved_argv, code = sys.argv, 0
+    # the script installs its signal handlers, as a process would: this one gets its own back
+    saved_handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     sys.argv = argv
     try:
         with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
@@ -60,4 +63,6 @@ def run_in_process(script: str, *args: str, output_dir: str | None = None) -> Si
         code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
     finally:
         sys.argv = saved_argv
+        for signum, handler in saved_handlers.items():
+            signal.signal(signum, handler)
     return SimpleNamespace(returncode=code, stdout=stdout.getvalue(), stderr=stderr.getvalue())

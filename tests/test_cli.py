@@ -3,11 +3,12 @@ evaluation, determinism, and every kind of bad input."""
 
 import json
 import os
+import zipfile
 
 import pytest
 import torch
 
-from helpers import SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
+from helpers import ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 
 SUMMARY_KEYS = {"args", "episodes", "env_steps", "wall_seconds", "seconds_per_1000_episodes",
                 "policy_evolution_seconds", "final_return_per_agent", "final_return_per_class", "status"}
@@ -123,6 +124,7 @@ BAD_INPUT = [
     (["--evaluate", "x.pt", "--save-model"], "--save-model does not apply to --evaluate"),
     (["--env", "simple_tag", "--reward", "team"], "--reward team applies to the scenarios the original code made "
                                                    "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag"),
+    (["--resume", os.path.join(ROOT, "tests")], "is a directory, not a checkpoint"),
 ]
 
 
@@ -204,3 +206,40 @@ def test_fast_env_backend_trains_exactly_like_pettingzoo(script, tmp_path):
     for kind in ("actor", "critic"):
         for a, b in zip(fast_checkpoint[kind], slow_checkpoint[kind]):
             assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.fixture(scope="module", params=SCRIPTS)
+def small_checkpoint(request, tmp_path_factory):
+    """A four-episode run with a non-default learning rate, batch size and checkpoint interval."""
+    out = tmp_path_factory.mktemp("small_" + request.param.replace(".py", ""))
+    result = run_in_process(request.param, "--total-episodes", "4", "--learning-starts", "50", "--batch-size", "16",
+                            "--train-every", "25", "--learning-rate", "0.005", "--checkpoint-every", "2",
+                            "--save-model", "--eval-episodes", "1", output_dir=out)
+    assert result.returncode == 0, result.stderr
+    return request.param, os.path.join(only_run_dir(out), "checkpoint.pt")
+
+
+def tensor_records(path):
+    """The zip records of a checkpoint's tensors, in their order."""
+    with zipfile.ZipFile(path) as archive:
+        return sorted((info for info in archive.infolist() if "/data/" in info.filename and info.file_size > 0),
+                      key=lambda info: int(info.filename.rsplit("/", 1)[1]))
+
+
+def flip_byte(path, record, destination):
+    """A copy of the checkpoint with one byte changed in a tensor's data (the low byte of its first
+    number: still a finite, plausible value)."""
+    data = bytearray(open(path, "rb").read())
+    name_length = int.from_bytes(data[record.header_offset + 26:record.header_offset + 28], "little")
+    extra_length = int.from_bytes(data[record.header_offset + 28:record.header_offset + 30], "little")
+    data[record.header_offset + 30 + name_length + extra_length] ^= 0x01
+    destination.write_bytes(bytes(data))
+
+
+def test_a_checkpoint_with_one_byte_changed_is_refused(small_checkpoint, tmp_path):
+    script, checkpoint = small_checkpoint
+    records = tensor_records(checkpoint)
+    for index in (0, len(records) // 2, len(records) - 1):  # a weight, an optimizer moment, a random state, ...
+        corrupt = tmp_path / f"corrupt{index}.pt"
+        flip_byte(checkpoint, records[index], corrupt)
+        assert_one_line_error(run_in_process(script, "--evaluate", str(corrupt)), f"{str(corrupt)!r} is corrupt")
