@@ -31,7 +31,7 @@ import random
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from typing import Any, Callable, Literal, Optional
 
@@ -780,32 +780,69 @@ def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
     """The run's configuration and its checkpoint (--resume, --evaluate), checked before anything is
     written: a resumed run keeps its checkpoint's flags, except RESUME_OVERRIDABLE ones."""
     try:
-        validate_args(args)
         checkpoint = None
-        if args.resume or args.evaluate:
-            checkpoint = load_checkpoint(args.resume or args.evaluate)
-        if args.resume:
-            if checkpoint["algorithm"] != ALGORITHM:
-                raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; resume it with {checkpoint['algorithm']}.py")
-            defaults, saved = Args(), checkpoint["args"]
-            for field, value in asdict(args).items():
-                if field in RESUME_OVERRIDABLE or field not in saved:
-                    continue
-                if value != getattr(defaults, field) and value != saved[field]:
-                    raise ConfigError(f"{mpe_utils.flag_name(field)} {value} differs from the checkpoint's {saved[field]}; "
-                                      f"a resumed run keeps its configuration")
-            overrides = {field: getattr(args, field) for field in RESUME_OVERRIDABLE
-                         if getattr(args, field) != getattr(defaults, field)}
-            args = Args(**{**saved, **overrides, "resume": args.resume})
-            if args.total_episodes <= checkpoint["episode"]:
-                raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; "
-                                  f"pass --total-episodes above that to continue")
+        if args.resume and not args.evaluate:  # with both, validate_args says that they exclude each other
+            checkpoint = load_checkpoint(args.resume)
+            args = resumed_args(args, checkpoint, flags_on_command_line(sys.argv[1:]))
+        validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
         if args.evaluate:
+            checkpoint = load_checkpoint(args.evaluate)
             # the architecture is the checkpoint's
             args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
     except ConfigError as error:
         fail(str(error))
     return args, checkpoint
+
+
+def flags_on_command_line(argv: list[str]) -> set[str]:
+    """The Args fields that argv names, as tyro reads them: --flag-name or --flag_name, with the
+    value after it or after `=`, and --no-flag for a switch."""
+    names = {field.name for field in fields(Args)}
+    switches = {field.name for field in fields(Args) if field.type is bool}
+    named = set()
+    for token in argv:
+        if token == "--":
+            break
+        if not token.startswith("--"):
+            continue
+        name = token[2:].split("=", 1)[0].replace("-", "_")
+        if name not in names and name.startswith("no_") and name[3:] in switches:
+            name = name[3:]
+        if name in names:
+            named.add(name)
+    return named
+
+
+def resumed_args(args: Args, checkpoint: dict[str, Any], typed: set[str]) -> Args:
+    """A resumed run's configuration: its checkpoint's, with the RESUME_OVERRIDABLE flags that were
+    typed. What was typed decides, not whether it equals the default: any other typed flag must
+    equal the checkpoint's effective value (a count left at None is mpe2's default), else a
+    ConfigError names both values."""
+    if checkpoint["algorithm"] != ALGORITHM:
+        raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; resume it with {checkpoint['algorithm']}.py")
+    saved = checkpoint["args"]
+    default_counts = mpe_utils.default_counts(saved["env"])
+
+    def effective(field: str, value: Any) -> Any:
+        return default_counts.get(field) if value is None and field in mpe_utils.COUNT_FLAGS else value
+
+    def shown(value: Any) -> str:
+        return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+    for field in [f.name for f in fields(Args) if f.name in typed and f.name not in RESUME_OVERRIDABLE and f.name in saved]:
+        ours, theirs = effective(field, getattr(args, field)), effective(field, saved[field])
+        if ours == theirs:
+            continue
+        if theirs is None and field in mpe_utils.COUNT_FLAGS:
+            raise ConfigError(f"{mpe_utils.flag_name(field)} does not apply to the checkpoint's --env {saved['env']}")
+        raise ConfigError(f"{mpe_utils.flag_name(field)} {shown(ours)} differs from the checkpoint's {shown(theirs)}; "
+                          f"a resumed run keeps its configuration")
+    overrides = {field: getattr(args, field) for field in typed & RESUME_OVERRIDABLE}
+    resumed = Args(**{**saved, **overrides, "resume": args.resume})
+    if resumed.total_episodes <= checkpoint["episode"]:
+        raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; pass --total-episodes "
+                          f"above that to continue (or --evaluate it to rerun its evaluation)")
+    return resumed
 
 
 def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dict[str, list[torch.optim.Optimizer]]],

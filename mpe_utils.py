@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import os
 from typing import Any
 
@@ -88,6 +89,14 @@ def scenario_kwargs(env_id: str, counts: dict[str, int | None]) -> dict[str, int
             raise ConfigError(f"{flag_name(flag)} must be >= {low}, got {value}")
         kwargs[accepted[flag]] = int(value)
     return kwargs
+
+
+def default_counts(env_id: str) -> dict[str, int]:
+    """mpe2's value of each count flag that `env_id` takes, where the flag is not given (the keyword
+    defaults of its raw_env): what a count left at None means, e.g. when a resumed run compares flags."""
+    module_name, accepted = SCENARIOS[env_id]
+    parameters = inspect.signature(importlib.import_module(f"mpe2.{module_name}").raw_env.__init__).parameters
+    return {flag: parameters[keyword].default for flag, keyword in accepted.items()}
 
 
 ENV_BACKENDS = ("fast", "pettingzoo")

@@ -3,6 +3,7 @@ evaluation, determinism, and every kind of bad input."""
 
 import json
 import os
+import shutil
 import zipfile
 
 import pytest
@@ -217,6 +218,32 @@ def small_checkpoint(request, tmp_path_factory):
                             "--save-model", "--eval-episodes", "1", output_dir=out)
     assert result.returncode == 0, result.stderr
     return request.param, os.path.join(only_run_dir(out), "checkpoint.pt")
+
+
+def test_resume_decides_on_the_flags_typed(small_checkpoint, tmp_path):
+    """A typed flag that differs from the checkpoint's value is refused, even where it equals the
+    default; one that equals the checkpoint's effective value (--n-agents 3 for mpe2's default N) is
+    taken, and a typed overridable flag counts even at its default (--checkpoint-every 0)."""
+    script, checkpoint = small_checkpoint
+    more = ["--total-episodes", "6"]
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--learning-rate", "0.01"),
+                          "--learning-rate 0.01 differs from the checkpoint's 0.005")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--batch-size", "1024"),
+                          "--batch-size 1024 differs from the checkpoint's 16")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--buffer-size", "5000"),
+                          "--buffer-size 5000 differs from the checkpoint's 1000000")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--env=simple_tag"),
+                          "--env simple_tag differs from the checkpoint's simple_spread")
+    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--n-good", "1"),
+                          "--n-good does not apply to the checkpoint's --env simple_spread")
+    copy = tmp_path / "run"
+    shutil.copytree(os.path.dirname(checkpoint), copy)
+    resumed = run_in_process(script, "--resume", str(copy / "checkpoint.pt"), *more, "--env", "simple_spread",
+                             "--n-agents", "3", "--batch_size", "16", "--checkpoint-every", "0")
+    assert resumed.returncode == 0, resumed.stderr
+    summary = summary_of(copy)
+    assert summary["episodes"] == 6 and summary["args"]["checkpoint_every"] == 0
+    assert summary["args"]["batch_size"] == 16 and summary["args"]["learning_rate"] == 0.005
 
 
 def tensor_records(path):
