@@ -169,6 +169,8 @@ def validate_args(args: Args) -> None:
         mpe_utils.check_fast_backend()
     if args.reward == "team":
         mpe_utils.check_team_reward(args.env)
+    problem = exp_name_problem(args.exp_name)
+    need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
     need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
     need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
     need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
@@ -741,6 +743,27 @@ def payload_digest(payload: Any) -> str:
 
     feed(payload)
     return digest.hexdigest()
+
+
+EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
+
+
+def exp_name_problem(name: str) -> Optional[str]:
+    """What keeps --exp-name from naming one folder inside --output-dir (None: nothing)."""
+    try:
+        size = len(name.encode("utf-8"))
+    except UnicodeEncodeError:
+        return f"is not valid UTF-8 ({name!r})"
+    shown = repr(name if len(name) <= 60 else name[:60] + "...")
+    if not 1 <= size <= EXP_NAME_MAX_BYTES:
+        return f"must be 1 to {EXP_NAME_MAX_BYTES} bytes long, got {size}: {shown}"
+    if "/" in name or "\\" in name or os.sep in name:
+        return f"must not contain a path separator, got {shown}"
+    if ".." in name:
+        return f"must not contain '..', got {shown}"
+    if not name.isprintable():
+        return f"must be printable, got {shown}"
+    return None
 
 
 def write_json(path: str, data: dict[str, Any]) -> None:

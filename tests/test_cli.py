@@ -126,6 +126,13 @@ BAD_INPUT = [
     (["--env", "simple_tag", "--reward", "team"], "--reward team applies to the scenarios the original code made "
                                                    "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag"),
     (["--resume", os.path.join(ROOT, "tests")], "is a directory, not a checkpoint"),
+    # --exp-name names one folder inside --output-dir (a budget of one episode, should it not)
+    (["--exp-name", "../../../x", "--total-episodes", "1"], "--exp-name must not contain a path separator, got '../../../x'"),
+    (["--exp-name", "a/b", "--total-episodes", "1"], "--exp-name must not contain a path separator"),
+    (["--exp-name", "..", "--total-episodes", "1"], "--exp-name must not contain '..'"),
+    (["--exp-name", "\udcff", "--total-episodes", "1"], "--exp-name is not valid UTF-8"),  # argv's undecodable byte 0xff
+    (["--exp-name", "x" * 201, "--total-episodes", "1"], "--exp-name must be 1 to 200 bytes long, got 201"),
+    (["--exp-name", "a\tb", "--total-episodes", "1"], "--exp-name must be printable"),
 ]
 
 
