@@ -210,6 +210,7 @@ class Condition:
     n_agents: int = 3
     team: bool = False
     same_session: bool = True  # both methods' runs made by the same code in one sweep: times compare
+    paired: bool = True  # each seed's two runs ran one right after the other (else: times under other load)
     short: str = ""  # the figure's label
 
 
@@ -221,8 +222,8 @@ GAP_CONDITIONS = [
     Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True, short="shared reward, N=5"),
     Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5, short="published N=5"),
     Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid", short="--agent-id"),
-    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule", short="--share-optimizer-state"),
-    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule", short="--train-every 33"),
+    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule", paired=False, short="--share-optimizer-state"),
+    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule", paired=False, short="--train-every 33"),
     Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6, short="published chasing"),
     Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6,
               same_session=False, short="chasing, aligned critics"),
@@ -286,7 +287,9 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
              "MADDPG-PS minus MADDPG under each condition; Welch's t over seeds, 95% interval. Final return: per agent,",
              "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
              "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
-             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median.", "",
+             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median. * MADDPG-PS ran 20 to 60",
+             "minutes after its MADDPG reference, under other load (the sweep shared two cores with other work): not a",
+             "controlled time comparison; the episodes are.", "",
              "| condition | seeds, PS vs MADDPG | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     timing = []
@@ -311,6 +314,7 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
                   for s in ps if s in maddpg]
         episodes = next(iter(ps.values()))["episodes"]
         ratio = f"{statistics.median(ratios):.3f}" if ratios and c.same_session else "n/a (MADDPG: older runs)"
+        ratio += "" if c.paired or not c.same_session else " *"
         lines.append(f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
                      f"{'; '.join(metrics)} | {ratio} |")
         # time to a target: MADDPG's mean return at 80% of its budget (the 1000 episodes ending there)
@@ -341,7 +345,7 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
             seconds = mean_interval([s for _, s in done])
             means[label] = seconds[0]
             ratio = f"{means['MADDPG-PS'] / means['MADDPG']:.3f}" if label == "MADDPG-PS" and "MADDPG" in means else ""
-            lines.append(f"| {c.name} | {target / scale:.2f} | {label} | {len(done)} of {len(hits)} | "
+            lines.append(f"| {c.name}{'' if c.paired else ' *'} | {target / scale:.2f} | {label} | {len(done)} of {len(hits)} | "
                          f"{episodes_mean[0]:.0f} [{episodes_mean[1]:.0f}, {episodes_mean[2]:.0f}] | "
                          f"{seconds[0]:.0f} [{seconds[1]:.0f}, {seconds[2]:.0f}] | {ratio} |")
     return lines + [""]
