@@ -526,8 +526,7 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
             if frames is not None and episode == 0:
                 frames.append(env.render())
             joint_action = act_joint(weights, joint_observation(obs, names, id_features), layouts, None)
-            obs, rewards, terminations, truncations, infos = env.step(
-                {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
+            obs, rewards, terminations, truncations, infos = env.step(env_actions(joint_action, names, action_slices))
             returns[episode] += received_rewards(rewards, names, reward, env_id, env)
             for key, value in mpe_utils.step_task_metrics(env_id, infos, names).items():
                 episode_metrics[key] = episode_metrics.get(key, 0.0) + value
@@ -611,7 +610,7 @@ def train(args: Args) -> None:
                 joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
                 # [L6]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    {name: joint_action[action_slices[i]] for i, name in enumerate(names)})
+                    env_actions(joint_action, names, action_slices, state.global_step))
                 next_obs = joint_observation(next_obs_dict, names, id_features)
                 rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
@@ -689,6 +688,8 @@ def seed_everything(args: Args) -> None:
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.torch_threads)
+    # huge parameters overflow in acting: env_actions reports it in one line, numpy's warnings would add four
+    np.seterr(over="ignore", invalid="ignore")
 
 
 def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str],
@@ -699,6 +700,18 @@ def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[
         bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
         raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
                              f"of agent {names[bad_agents[0]]} at env step {global_step}")
+
+
+def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
+                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
+    """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
+    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
+    overflow in the softmax, and the env would stop with a traceback instead."""
+    actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
+    if not np.isfinite(joint_action).all():
+        bad = next(name for name in names if not np.isfinite(actions[name]).all())
+        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
+    return actions
 
 
 def atomic_write_bytes(path: str, write: Any) -> None:
@@ -880,6 +893,10 @@ def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dic
                 opt.load_state_dict(opt_state)
     except (RuntimeError, ValueError, KeyError) as error:
         fail(f"the checkpoint's networks do not fit this configuration ({str(error).splitlines()[0]})")
+    bad = first_non_finite([(f"{kind} of agent {state['agent_names'][i]}", net)
+                            for kind, nets in networks.items() for i, net in enumerate(nets)])
+    if bad:
+        fail(f"the checkpoint's {bad} has non-finite parameters: it can neither act nor train; use an earlier checkpoint")
 
 
 def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[str, list[nn.Module]],
@@ -890,8 +907,12 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[s
                                   render_mode="rgb_array" if args.capture_video else None,
                                   benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
     frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-    result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
-                      frames, args.reward, id_features)
+    try:
+        result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
+                          frames, args.reward, id_features)
+    except NonFiniteError as error:
+        fail(f"{error} in the evaluation of {args.evaluate!r}: its parameters are too large to act with; "
+             f"use an earlier checkpoint")
     run_dir = os.path.dirname(os.path.abspath(args.evaluate))
     print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
     for class_name, value in result["return_per_class"].items():

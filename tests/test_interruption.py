@@ -9,7 +9,7 @@ import time
 import pytest
 import torch
 
-from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, run, summary_of
+from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, summary_of
 
 
 def final_state(run_dir):
@@ -130,3 +130,34 @@ def test_resume_is_exact_with_the_gap_options(tmp_path):
     for kind in ("actor", "critic", "target_actor", "target_critic"):
         for a, b in zip(whole_checkpoint[kind], parts_checkpoint[kind]):
             assert all(torch.equal(a[k], b[k]) for k in a), kind
+
+
+# ---------------------------------------------------------------------------- faults at the edges (issue 9)
+def one_error_line(result):
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    return lines[0]
+
+
+def test_non_finite_actions_stop_training_evaluation_and_resume_in_one_line(tmp_path):
+    # noise of 1e30 on the shared parameters: finite weights whose actions overflow to NaN
+    result = run("maddpg_ps.py", *SHORT, "--share-noise", "1e30", "--checkpoint-every", "1", output_dir=tmp_path)
+    assert result.returncode == 2 and "non-finite action of agent agent_" in one_error_line(result)
+    run_dir = only_run_dir(tmp_path)
+    assert summary_of(run_dir)["status"] == "failed"
+    checkpoint = os.path.join(run_dir, "checkpoint.pt")
+    evaluated = run_in_process("maddpg_ps.py", "--evaluate", checkpoint)
+    assert evaluated.returncode == 2 and "non-finite action" in one_error_line(evaluated)
+    resumed = run_in_process("maddpg_ps.py", "--resume", checkpoint)
+    assert resumed.returncode == 2 and "non-finite action" in one_error_line(resumed)
+    # a checkpoint whose parameters are NaN (saved with a matching SHA-256) is refused at load
+    import maddpg
+
+    state = torch.load(checkpoint, weights_only=True)
+    del state["sha256"]
+    state["actor"][1]["net.0.weight"][0, 0] = float("nan")
+    state["sha256"] = maddpg.payload_digest(state)
+    torch.save(state, tmp_path / "nan.pt")
+    refused = run_in_process("maddpg.py", "--evaluate", str(tmp_path / "nan.pt"))
+    assert refused.returncode == 2 and "the checkpoint's actor of agent agent_1 has non-finite parameters" in one_error_line(refused)
