@@ -52,16 +52,19 @@
 #  [L17] end for
 # As in openai/maddpg, [L9]-[L15] run once every `train_every` (100) environment steps, and each
 # agent's targets are soft-updated right after its own actor step, inside the [L9] loop.
+import contextlib
 import hashlib
 import json
 import os
 import random
+import shutil
 import signal
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dataclass_field
-from typing import Any, Callable, Literal, Optional
+from typing import Any, Callable, Literal, NoReturn, Optional
 
 import numpy as np
 import torch
@@ -853,14 +856,14 @@ def train(args: Args) -> None:
                     break
 
             progress.end_episode(episode_return)
-            if stop.signals:
-                status = "interrupted"
+            if stop.signals or run.writer.error:  # a signal, or a log that cannot be written (LogWriter)
+                status = "interrupted"  # finish_run makes it "failed" after a log's error
                 break
             if args.checkpoint_every and state.episode % args.checkpoint_every == 0 and state.episode < args.total_episodes:
                 run.checkpoint()
             if state.episode < args.total_episodes:
                 obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
-    except NonFiniteError as error:
+    except (NonFiniteError, WriteError) as error:  # diverged, or a full disk: one line, the last checkpoint kept
         run.fail(error)
     finish_run(run, status, specs, id_features)
 
@@ -868,9 +871,11 @@ def train(args: Args) -> None:
 # ============================================================================ run bookkeeping (not the algorithm)
 # Checking flags against a checkpoint, the run directory, checkpoints, returns.csv, summary.json,
 # signals, progress and TensorBoard logs. train() calls these; none of it changes a number.
-def fail(message: str) -> None:
+def fail(message: str, status: int = 2) -> NoReturn:
+    """One `error:` line, then exit: status 2 for bad input and for a run that diverged, 1 for a file
+    that could not be written during the run."""
     print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
 
 
 def guard(function: Callable[..., Any], *arguments: Any) -> Any:
@@ -931,15 +936,54 @@ def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[
     return actions
 
 
-def atomic_write_bytes(path: str, write: Any) -> None:
-    """Write through a temporary file in the same folder, then rename: never half-written."""
+class WriteError(RuntimeError):
+    """A file of the run could not be written (a full disk, a folder made read-only): the run stops
+    with one line naming the file and the cause."""
+
+
+def atomic_write_bytes(path: str, write: Callable[[str], None]) -> None:
+    """Write through a temporary file in the same folder, then rename: never half-written. A write
+    that fails is a WriteError, and the file stays as it was (the last good checkpoint)."""
     tmp = f"{path}.tmp{os.getpid()}"
     try:
         write(tmp)
         os.replace(tmp, path)
+    except OSError as error:
+        raise WriteError(f"cannot write {path!r}: {error.strerror or error}") from None
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        with contextlib.suppress(OSError):  # where it cannot be removed now, the next resume removes it
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+
+class KeepsWriteError:
+    """A binary file for torch.save that keeps the OSError of a failed write: torch.save turns it
+    into a RuntimeError that does not say why ("enforce fail at inline_container.cc")."""
+
+    def __init__(self, file: Any):
+        self.file, self.error = file, None
+
+    def write(self, data: Any) -> int:
+        try:
+            return self.file.write(data)
+        except OSError as error:
+            self.error = error
+            raise
+
+    def flush(self) -> None:
+        self.file.flush()
+
+
+def save_torch(payload: dict[str, Any], path: str) -> None:
+    """torch.save into `path`; a write that fails is the OSError that says why."""
+    with open(path, "wb") as f:
+        file = KeepsWriteError(f)
+        try:
+            torch.save(payload, file)
+        except RuntimeError:
+            if file.error is None:
+                raise
+            raise file.error from None
 
 
 def payload_digest(payload: Any) -> str:
@@ -1143,8 +1187,10 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[s
             gif = os.path.join(run_dir, "videos", "evaluation.gif")
             mpe_utils.write_gif(frames, gif)
             print(f"  episode 0 written to {gif}")
+    except WriteError as error:
+        fail(str(error), 1)
     except OSError as error:
-        fail(f"cannot write into {run_dir!r}: {error.strerror}")
+        fail(f"cannot write into {run_dir!r}: {error.strerror or error}", 1)
 
 
 @dataclass
@@ -1232,7 +1278,7 @@ class Run:
         if args.checkpoint_buffer:
             checkpoint["buffer"] = self.buffer.state_dict()
         checkpoint["sha256"] = payload_digest(checkpoint)  # load_checkpoint refuses a file that does not match
-        atomic_write_bytes(path, lambda tmp: torch.save(checkpoint, tmp))
+        atomic_write_bytes(path, lambda tmp: save_torch(checkpoint, tmp))
         return path
 
     def checkpoint(self) -> str:
@@ -1283,13 +1329,23 @@ class Run:
             "torch_threads": args.torch_threads, "device": "cuda" if args.cuda else "cpu", "torch_version": torch.__version__,
         }
 
-    def fail(self, error: Exception) -> None:
-        """A non-finite value: the returns and a `failed` summary are written, the last checkpoint kept."""
+    def fail(self, error: Exception) -> NoReturn:
+        """A non-finite value (exit status 2) or a write that failed (1): the run stops with one line,
+        the last good checkpoint is kept, and returns.csv and a `failed` summary are written where
+        they still can be."""
         self.stop_clock()
         self.writer.close()
-        self.write_returns_csv()
-        write_json(os.path.join(self.run_dir, "summary.json"), {**self.summary("failed"), "error": str(error)})
-        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept")
+        unwritten = []
+        for name, write in (("returns.csv", self.write_returns_csv),
+                            ("summary.json", lambda: write_json(os.path.join(self.run_dir, "summary.json"),
+                                                                {**self.summary("failed"), "error": str(error)}))):
+            try:
+                write()
+            except WriteError:
+                unwritten.append(name)
+        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept"
+             + (f"; {' and '.join(unwritten)} could not be written either" if unwritten else ""),
+             1 if isinstance(error, WriteError) else 2)
 
 
 def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any], names: list[str],
@@ -1318,20 +1374,14 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
             fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
         state = RunState(schedule_episodes=args.share_schedule_fraction * args.total_episodes,  # I4: fixed now
                          shares={c: 0 for c in sharing_classes if len(classes[c]) > 1})
-    if not os.access(run_dir, os.W_OK):
-        fail(f"the run directory {run_dir!r} is not writable")
-
-    from torch.utils.tensorboard import SummaryWriter  # imported late: it is slow to import
-
-    if args.track:
-        import wandb
-
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, id=run_name, resume="allow", save_code=True)
-    # purge_step drops events a killed run logged after its last checkpoint
-    writer = SummaryWriter(run_dir, purge_step=state.global_step if args.resume else None)
-    if not args.resume:
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    try:
+        if not os.access(run_dir, os.W_OK):
+            fail(f"the run directory {run_dir!r} is not writable")
+        writer = open_writer(args, run_dir, run_name, state)
+    except BaseException:
+        if not args.resume:  # nothing half-made: a run that cannot start leaves no directory
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state,
                sharing_classes, writer)
 
@@ -1343,6 +1393,77 @@ def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dic
         env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
         obs_dict, _ = env.reset()
     return obs_dict
+
+
+def open_writer(args: Args, run_dir: str, run_name: str, state: "RunState") -> "LogWriter":
+    """The run's TensorBoard writer (and wandb's, with --track), its first events written at once: a
+    folder that cannot take them (a path over the system's length limit, a full disk) is a one-line
+    error at start-up, not a traceback later."""
+    from torch.utils.tensorboard import SummaryWriter  # imported late: it is slow to import
+
+    if args.track:
+        import wandb
+
+        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                   config=vars(args), name=run_name, id=run_name, resume="allow", save_code=True)
+    quiet_log_thread_errors()
+    try:
+        # purge_step drops events a killed run logged after its last checkpoint
+        writer = LogWriter(SummaryWriter(run_dir, purge_step=state.global_step if args.resume else None), run_dir)
+    except OSError as error:
+        fail(f"cannot write the TensorBoard log in {run_dir!r}: {error.strerror or error}")
+    if not args.resume:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer.flush()
+    if writer.error:
+        fail(str(writer.error))
+    return writer
+
+
+class LogWriter:
+    """The run's TensorBoard writer, whose writes may fail (a full disk, a folder made read-only).
+    The first error is kept (`error`) and logging stops there, with no exception in the training
+    loop; the loop then stops the run after the episode, which writes its checkpoint, summary.json
+    (`failed`, with the error) and one `error:` line. A log never costs the run, and no run trains
+    on for hours without logs towards a checkpoint that the same full disk would refuse."""
+
+    def __init__(self, writer: Any, log_dir: str):
+        self.writer, self.log_dir = writer, log_dir
+        self.error: Optional[WriteError] = None
+
+    def add_scalar(self, *arguments: Any) -> None:
+        self._call("add_scalar", *arguments)
+
+    def add_text(self, *arguments: Any) -> None:
+        self._call("add_text", *arguments)
+
+    def flush(self) -> None:
+        self._call("flush")
+
+    def close(self) -> None:
+        self._call("close")
+
+    def _call(self, method: str, *arguments: Any) -> None:
+        if self.error is None:
+            try:
+                getattr(self.writer, method)(*arguments)
+            except OSError as error:
+                self.error = WriteError(f"cannot write the TensorBoard log in {self.log_dir!r}: {error.strerror or error}")
+
+
+def quiet_log_thread_errors() -> None:
+    """TensorBoard writes in a thread, which prints a failed write as a traceback before the main
+    thread gets the error: LogWriter reports it, in one line."""
+    default_hook = threading.excepthook
+    if getattr(default_hook, "quiet_log_errors", False):
+        return
+
+    def hook(hook_args: Any) -> None:
+        if not (isinstance(hook_args.exc_value, OSError) and type(hook_args.thread).__name__ == "_AsyncWriterThread"):
+            default_hook(hook_args)
+
+    hook.quiet_log_errors = True  # type: ignore[attr-defined]
+    threading.excepthook = hook
 
 
 class StopRequest:
@@ -1438,33 +1559,50 @@ class Progress:
 
 
 def finish_run(run: Run, status: str, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
-    """The end of a run: the checkpoint (interrupted, --save-model, --checkpoint-every), the
-    noise-free evaluation of a finished run (--save-model, --capture-video), returns.csv, summary.json."""
+    """The end of a run: the checkpoint (interrupted, failed, --save-model, --checkpoint-every), the
+    noise-free evaluation of a finished run (--save-model, --capture-video), returns.csv, summary.json.
+    After a write error, one `error:` line and exit status 1."""
     run.stop_clock()
     args, state = run.args, run.state
-    result = run.summary(status)
-    if status == "interrupted" or args.save_model or args.checkpoint_every:
-        path = run.save()
-        print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status == "interrupted" else ""))
-    if status == "finished" and (args.save_model or args.capture_video):
-        eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
-                                      render_mode="rgb_array" if args.capture_video else None,
-                                      benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
-        frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-        result["evaluation"] = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + 10_000,
-                                        args.env, args.max_cycles, frames, args.reward, id_features)
-        for class_name, value in result["evaluation"]["return_per_class"].items():
-            run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, state.global_step)
-        if frames:
-            os.makedirs(os.path.join(run.run_dir, "videos"), exist_ok=True)
-            mpe_utils.write_gif(frames, os.path.join(run.run_dir, "videos", f"episode_{state.episode}.gif"))
-    run.writer.close()
-    run.write_returns_csv()
-    write_json(os.path.join(run.run_dir, "summary.json"), result)
+    log_error = run.writer.error  # the loop stopped on it: the run failed, with its checkpoint written now
+    status = "failed" if log_error else status
+    path = None
+    try:
+        result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}
+        if status != "finished" or args.save_model or args.checkpoint_every:
+            path = run.save()
+            print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""))
+        if status == "finished" and (args.save_model or args.capture_video):
+            eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
+                                          render_mode="rgb_array" if args.capture_video else None,
+                                          benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
+            frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+            result["evaluation"] = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + 10_000,
+                                            args.env, args.max_cycles, frames, args.reward, id_features)
+            for class_name, value in result["evaluation"]["return_per_class"].items():
+                run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, state.global_step)
+            if frames:
+                gif = os.path.join(run.run_dir, "videos", f"episode_{state.episode}.gif")
+                try:
+                    os.makedirs(os.path.dirname(gif), exist_ok=True)
+                    mpe_utils.write_gif(frames, gif)
+                except OSError as error:
+                    raise WriteError(f"cannot write {gif!r}: {error.strerror or error}") from None
+        run.writer.close()
+        if run.writer.error and not log_error:  # the evaluation's scalars, the last events
+            result["error"] = str(run.writer.error)
+        run.write_returns_csv()
+        write_json(os.path.join(run.run_dir, "summary.json"), result)
+    except (NonFiniteError, WriteError) as error:  # a full disk; an evaluation that cannot act
+        run.fail(error)
     print(f"{status}: {state.episode} episodes, {state.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
           f"s/1000 episodes; final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
           + f"; summary in {os.path.join(run.run_dir, 'summary.json')}")
     run.env.close()
+    if log_error:
+        fail(f"{log_error}; the run stopped after episode {state.episode}; continue with --resume {path}", 1)
+    if run.writer.error:
+        fail(f"{run.writer.error}; the run finished and its other files are written", 1)
 
 
 if __name__ == "__main__":

@@ -277,3 +277,14 @@ def test_a_checkpoint_with_one_byte_changed_is_refused(small_checkpoint, tmp_pat
         corrupt = tmp_path / f"corrupt{index}.pt"
         flip_byte(checkpoint, records[index], corrupt)
         assert_one_line_error(run_in_process(script, "--evaluate", str(corrupt)), f"{str(corrupt)!r} is corrupt")
+
+
+def test_a_path_over_the_system_limit_is_one_line_and_leaves_nothing(small_checkpoint, tmp_path):
+    """The run directory fits the system's path limit (4096), its TensorBoard file does not."""
+    script, _ = small_checkpoint
+    out = str(tmp_path)
+    while len(out) < 4030:
+        out = os.path.join(out, "d" * min(200, 4030 - len(out) - 1))
+    os.makedirs(out)
+    assert_one_line_error(run_in_process(script, *SHORT, output_dir=out), "cannot write the TensorBoard log in")
+    assert os.listdir(out) == []

@@ -1,5 +1,8 @@
-"""Runs survive interruption: signals, periodic checkpoints, exact resume, non-finite values."""
+"""Runs survive interruption: signals, periodic checkpoints, exact resume, non-finite values, full disks."""
 
+import builtins
+import errno
+import io
 import os
 import signal
 import subprocess
@@ -138,6 +141,86 @@ def one_error_line(result):
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
     assert "Traceback" not in result.stderr + result.stdout
     return lines[0]
+
+
+def full_disk(monkeypatch, root, fails):
+    """From now on, a file opened for writing under `root` whose path `fails(path)` fails at its
+    first write with ENOSPC, like a full disk (the open itself succeeds and leaves the file)."""
+    real_open = builtins.open
+
+    class Full(io.RawIOBase):
+        def __init__(self, file):
+            self.file = file
+
+        def writable(self):
+            return True
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        def close(self):
+            self.file.close()
+            super().close()
+
+    def open_(file, mode="r", *args, **kwargs):
+        opened = real_open(file, mode, *args, **kwargs)
+        writing = any(flag in mode for flag in "wax")
+        return Full(opened) if writing and str(file).startswith(str(root)) and fails(str(file)) else opened
+
+    monkeypatch.setattr(builtins, "open", open_)
+
+
+def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_last_good_one(tmp_path, monkeypatch):
+    writes = []
+    full_disk(monkeypatch, tmp_path, lambda path: writes.append(path) or len(writes) > 1)  # all but the first
+    result = run_in_process("maddpg.py", *SHORT, "--checkpoint-every", "4", "--checkpoint-buffer", output_dir=tmp_path)
+    monkeypatch.undo()
+    assert result.returncode == 1
+    line = one_error_line(result)
+    run_dir = only_run_dir(tmp_path)
+    assert f"cannot write {os.path.join(run_dir, 'checkpoint.pt')!r}: No space left on device" in line
+    assert "its last good checkpoint (if any) is kept; returns.csv and summary.json could not be written either" in line
+    assert sorted(os.listdir(run_dir)) == ["checkpoint.pt", *[n for n in os.listdir(run_dir) if n.startswith("events")]]
+    assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == 4
+
+
+def test_a_failed_checkpoint_write_still_leaves_a_failed_summary(tmp_path, monkeypatch):
+    full_disk(monkeypatch, tmp_path, lambda path: "checkpoint.pt" in path)
+    result = run_in_process("maddpg_ps.py", *SHORT, "--total-episodes", "6", "--save-model", output_dir=tmp_path)
+    monkeypatch.undo()
+    assert result.returncode == 1 and "checkpoint.pt" in one_error_line(result)
+    summary = summary_of(only_run_dir(tmp_path))
+    assert summary["status"] == "failed" and "No space left on device" in summary["error"] and summary["episodes"] == 6
+    assert not [name for name in os.listdir(only_run_dir(tmp_path)) if ".tmp" in name or name == "checkpoint.pt"]
+
+
+def test_a_tensorboard_write_error_stops_the_run_with_its_checkpoint(tmp_path, monkeypatch):
+    """The event file fails in TensorBoard's writer thread (a full disk): one line, no traceback of
+    the thread, and the run stops after the episode with a checkpoint that resumes."""
+    from tensorboard.summary.writer.record_writer import RecordWriter
+
+    real_write, calls = RecordWriter.write, []
+
+    def write(self, data):
+        calls.append(1)
+        if len(calls) > 5:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_write(self, data)
+
+    monkeypatch.setattr(RecordWriter, "write", write)
+    result = run_in_process("maddpg.py", *SHORT, "--log-every", "25", output_dir=tmp_path)
+    monkeypatch.undo()
+    assert result.returncode == 1
+    line = one_error_line(result)
+    run_dir = only_run_dir(tmp_path)
+    assert f"cannot write the TensorBoard log in {run_dir!r}: No space left on device" in line and "--resume" in line
+    summary = summary_of(run_dir)
+    assert summary["status"] == "failed" and "TensorBoard" in summary["error"] and summary["episodes"] < 24
+    checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+    assert checkpoint["episode"] == summary["episodes"]
+    resumed = run_in_process("maddpg.py", "--resume", os.path.join(run_dir, "checkpoint.pt"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert summary_of(run_dir)["status"] == "finished" and summary_of(run_dir)["episodes"] == 24
 
 
 def test_non_finite_actions_stop_training_evaluation_and_resume_in_one_line(tmp_path):
