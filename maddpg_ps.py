@@ -57,6 +57,7 @@ import hashlib
 import json
 import os
 import random
+import re
 import shutil
 import signal
 import sys
@@ -1019,6 +1020,31 @@ def payload_digest(payload: Any) -> str:
     return digest.hexdigest()
 
 
+TEMPORARY_NAME = re.compile(r"\.tmp(\d+)$")  # atomic_write_bytes: NAME.tmpPID
+
+
+def remove_stale_temporaries(run_dir: str) -> None:
+    """Remove the temporary files that a process killed while writing left in the run directory
+    (up to a checkpoint's size each); those of another live process are kept: it may be writing."""
+    for name in os.listdir(run_dir):
+        match = TEMPORARY_NAME.search(name)
+        if match and not process_alive(int(match.group(1))):
+            with contextlib.suppress(OSError):
+                os.remove(os.path.join(run_dir, name))
+
+
+def process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process writes nothing while it cleans up
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:
+        return True  # another user's
+    return True
+
+
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
 
 
@@ -1175,6 +1201,7 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[s
         fail(f"{error} in the evaluation of {args.evaluate!r}: its parameters are too large to act with; "
              f"use an earlier checkpoint")
     run_dir = os.path.dirname(os.path.abspath(args.evaluate))
+    remove_stale_temporaries(run_dir)
     print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
     for class_name, value in result["return_per_class"].items():
         print(f"  mean episode return per agent, class {class_name}: {value:.3f}")
@@ -1356,6 +1383,7 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
     its checkpoint holds restored; and its TensorBoard writer."""
     if args.resume:
         run_dir, run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
+        remove_stale_temporaries(run_dir)  # of a process killed while writing
         load_networks(networks, optimizers, checkpoint)
         state = RunState.from_checkpoint(checkpoint)
         for name, rng in rngs.items():

@@ -244,3 +244,19 @@ def test_non_finite_actions_stop_training_evaluation_and_resume_in_one_line(tmp_
     torch.save(state, tmp_path / "nan.pt")
     refused = run_in_process("maddpg.py", "--evaluate", str(tmp_path / "nan.pt"))
     assert refused.returncode == 2 and "the checkpoint's actor of agent agent_1 has non-finite parameters" in one_error_line(refused)
+
+
+def test_a_resume_removes_what_a_killed_write_left(tmp_path):
+    first = run_in_process("maddpg.py", *SHORT, "--total-episodes", "4", "--save-model", output_dir=tmp_path)
+    assert first.returncode == 0, first.stderr
+    run_dir = only_run_dir(tmp_path)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = os.path.join(run_dir, f"checkpoint.pt.tmp{dead.pid}")
+    live = os.path.join(run_dir, f"summary.json.tmp{os.getppid()}")  # another process, still writing
+    for path in (stale, live):
+        with open(path, "wb") as f:
+            f.write(b"\0" * 1000)
+    resumed = run_in_process("maddpg.py", "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", "5")
+    assert resumed.returncode == 0, resumed.stderr
+    assert not os.path.exists(stale) and os.path.exists(live)
