@@ -58,6 +58,7 @@ import json
 import os
 import random
 import re
+import shlex
 import shutil
 import signal
 import sys
@@ -66,6 +67,13 @@ import time
 from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from typing import Any, Callable, Literal, NoReturn, Optional
+
+if __name__ == "__main__":
+    # Importing torch takes seconds. Until the run installs its own handlers (StopRequest), Ctrl-C,
+    # SIGTERM and SIGHUP end the process at once, with the shell's status 128 + signal and no
+    # traceback: nothing is written before then (--evaluate writes its one file last, atomically).
+    for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(_signum, lambda signum, frame: sys.exit(128 + signum))
 
 import numpy as np
 import torch
@@ -796,8 +804,8 @@ def train(args: Args) -> None:
             # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the
             # rest of the run's randomness does not depend on them
             "share": np.random.default_rng([args.seed, 2])}
+    stop = StopRequest()  # from here on a signal stops the run after an episode, with its checkpoint
     run = open_run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, sharing_classes)
-    stop = StopRequest()
     print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
           + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
           + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run.run_dir}",
@@ -805,7 +813,7 @@ def train(args: Args) -> None:
     class_layouts = class_layouts_of(specs, classes)
     acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
-    state, status = run.state, "finished"
+    state = run.state
     progress = Progress(run)
     try:
         while state.episode < args.total_episodes:  # [L1] [Alg1 L2]
@@ -858,7 +866,6 @@ def train(args: Args) -> None:
 
             progress.end_episode(episode_return)
             if stop.signals or run.writer.error:  # a signal, or a log that cannot be written (LogWriter)
-                status = "interrupted"  # finish_run makes it "failed" after a log's error
                 break
             if args.checkpoint_every and state.episode % args.checkpoint_every == 0 and state.episode < args.total_episodes:
                 run.checkpoint()
@@ -866,7 +873,7 @@ def train(args: Args) -> None:
                 obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
     except (NonFiniteError, WriteError) as error:  # diverged, or a full disk: one line, the last checkpoint kept
         run.fail(error)
-    finish_run(run, status, specs, id_features)
+    finish_run(run, stop, specs, id_features)
 
 
 # ============================================================================ run bookkeeping (not the algorithm)
@@ -1188,12 +1195,14 @@ def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dic
 
 def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[str, list[nn.Module]],
                         specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
-    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it."""
+    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it. A
+    signal ends it at once, with nothing written (see the top of the file)."""
     load_networks(networks, None, checkpoint)
     eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
                                   render_mode="rgb_array" if args.capture_video else None,
                                   benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
     frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+    print(f"evaluating {args.evaluate} over {args.eval_episodes} episodes", flush=True)
     try:
         result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
                           frames, args.reward, id_features)
@@ -1494,21 +1503,69 @@ def quiet_log_thread_errors() -> None:
     threading.excepthook = hook
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(SystemExit):
+    """Raised by a stop signal where stopping at once loses nothing (the final evaluation, once the
+    run's files are written); uncaught, it ends the process quietly with status 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(128 + signum)
+        self.signum = signum
+
+
 class StopRequest:
-    """Ctrl-C / SIGTERM: the run finishes the current episode, then checkpoints and stops. A second
+    """Ctrl-C, SIGTERM and SIGHUP (a closed terminal) alike: the run finishes the current episode,
+    then checkpoints, writes its summary and exits with the shell's status, 128 + the signal's
+    number. With `at_once` (the final evaluation) a signal raises Interrupted instead. A second
     signal kills at once."""
 
     def __init__(self) -> None:
         self.signals: list[int] = []
-        signal.signal(signal.SIGINT, self.request)
-        signal.signal(signal.SIGTERM, self.request)
+        self.at_once = False
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, self.request)
 
     def request(self, signum: int, frame: Any) -> None:
+        if signum == signal.SIGHUP:
+            keep_writing_without_terminal()
         if self.signals:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
         self.signals.append(signum)
+        if self.at_once:
+            raise Interrupted(signum)
         print(f"\n{signal.Signals(signum).name}: stopping after this episode (again to kill at once)", flush=True)
+
+    def exit_status(self) -> int:
+        return 128 + self.signals[0] if self.signals else 0
+
+
+class QuietStream:
+    """sys.stdout or sys.stderr after SIGHUP: the terminal may be gone, so that a print fails (EIO,
+    EPIPE); the print is dropped, and the run still writes its checkpoint and summary."""
+
+    def __init__(self, stream: Any):
+        self.stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except OSError:
+            return len(text)
+
+    def flush(self) -> None:
+        with contextlib.suppress(OSError):
+            self.stream.flush()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
+
+
+def keep_writing_without_terminal() -> None:
+    if not isinstance(sys.stdout, QuietStream):
+        sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
 
 
 class Progress:
@@ -1586,51 +1643,94 @@ class Progress:
             self.print_start, self.print_episode = now, state.episode
 
 
-def finish_run(run: Run, status: str, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
-    """The end of a run: the checkpoint (interrupted, failed, --save-model, --checkpoint-every), the
-    noise-free evaluation of a finished run (--save-model, --capture-video), returns.csv, summary.json.
-    After a write error, one `error:` line and exit status 1."""
+def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
+    """The end of a run, in the order that keeps the most of it if it is stopped part way: the
+    checkpoint (interrupted, failed, --save-model, --checkpoint-every), returns.csv and summary.json,
+    and only then the noise-free evaluation of a finished run (--save-model, --capture-video), which
+    a signal ends at once, into summary.json. The exit status: 0 finished; 128 + the signal's number
+    after a signal; 1, with one `error:` line, after a write error."""
     run.stop_clock()
     args, state = run.args, run.state
     log_error = run.writer.error  # the loop stopped on it: the run failed, with its checkpoint written now
-    status = "failed" if log_error else status
-    path = None
+    status = "failed" if log_error else "finished" if state.episode >= args.total_episodes else "interrupted"
+    summary_path, path = os.path.join(run.run_dir, "summary.json"), None
     try:
-        result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}
         if status != "finished" or args.save_model or args.checkpoint_every:
             path = run.save()
-            print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""))
+            print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
+                  flush=True)
+        result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}
+        run.write_returns_csv()
+        write_json(summary_path, result)  # before the evaluation: a signal or a kill during it keeps both
         if status == "finished" and (args.save_model or args.capture_video):
-            eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
-                                          render_mode="rgb_array" if args.capture_video else None,
-                                          benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
-            frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-            result["evaluation"] = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + 10_000,
-                                            args.env, args.max_cycles, frames, args.reward, id_features)
-            for class_name, value in result["evaluation"]["return_per_class"].items():
-                run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, state.global_step)
-            if frames:
-                gif = os.path.join(run.run_dir, "videos", f"episode_{state.episode}.gif")
-                try:
-                    os.makedirs(os.path.dirname(gif), exist_ok=True)
-                    mpe_utils.write_gif(frames, gif)
-                except OSError as error:
-                    raise WriteError(f"cannot write {gif!r}: {error.strerror or error}") from None
+            result["evaluation"] = final_evaluation(run, stop, specs, id_features)
         run.writer.close()
         if run.writer.error and not log_error:  # the evaluation's scalars, the last events
             result["error"] = str(run.writer.error)
-        run.write_returns_csv()
-        write_json(os.path.join(run.run_dir, "summary.json"), result)
+        if "evaluation" in result or run.writer.error and not log_error:
+            write_json(summary_path, result)
     except (NonFiniteError, WriteError) as error:  # a full disk; an evaluation that cannot act
         run.fail(error)
     print(f"{status}: {state.episode} episodes, {state.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
           f"s/1000 episodes; final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
-          + f"; summary in {os.path.join(run.run_dir, 'summary.json')}")
+          + f"; summary in {summary_path}", flush=True)
     run.env.close()
     if log_error:
         fail(f"{log_error}; the run stopped after episode {state.episode}; continue with --resume {path}", 1)
     if run.writer.error:
         fail(f"{run.writer.error}; the run finished and its other files are written", 1)
+    if stop.signals:
+        sys.exit(stop.exit_status())
+
+
+EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
+
+
+def final_evaluation(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec],
+                     id_features: Optional[list[np.ndarray]]) -> dict[str, Any]:
+    """--save-model, --capture-video: the trained agents without exploration noise, once the run's
+    files are written. A signal ends it at once; then the result says so, with the command that
+    reruns it from the checkpoint (--evaluate with the same seed and episodes: evaluation.json)."""
+    args = run.args
+    rerun = evaluate_command(run) if args.save_model or args.checkpoint_every else None
+    eval_env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
+                                  render_mode="rgb_array" if args.capture_video else None,
+                                  benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
+    frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+    print(f"evaluating over {args.eval_episodes} episodes without exploration noise (Ctrl-C ends it)", flush=True)
+    try:
+        stop.at_once = True
+        if stop.signals:  # one came while the run ended: the evaluation does not start
+            raise Interrupted(stop.signals[0])
+        evaluation = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + EVALUATION_SEED_OFFSET,
+                              args.env, args.max_cycles, frames, args.reward, id_features)
+    except Interrupted as interruption:
+        name = signal.Signals(interruption.signum).name
+        print(f"{name}: the evaluation stopped" + (f"; rerun it with: {rerun}" if rerun else ""), flush=True)
+        return {"status": f"interrupted by {name}", "rerun": rerun}
+    finally:
+        stop.at_once = False
+    for class_name, value in evaluation["return_per_class"].items():
+        run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, run.state.global_step)
+    if frames:
+        gif = os.path.join(run.run_dir, "videos", f"episode_{run.state.episode}.gif")
+        try:
+            os.makedirs(os.path.dirname(gif), exist_ok=True)
+            mpe_utils.write_gif(frames, gif)
+        except OSError as error:
+            raise WriteError(f"cannot write {gif!r}: {error.strerror or error}") from None
+    return evaluation
+
+
+def evaluate_command(run: Run) -> str:
+    """The command that reruns a run's final evaluation from its checkpoint, into evaluation.json."""
+    args = run.args
+    counts = [word for field, value in counts_of(args).items() if value is not None
+              for word in (mpe_utils.flag_name(field), str(value))]
+    return shlex.join(["python", f"{ALGORITHM}.py", "--evaluate", os.path.join(run.run_dir, "checkpoint.pt"),
+                       "--env", args.env, *counts, "--max-cycles", str(args.max_cycles), "--reward", args.reward,
+                       "--seed", str(args.seed + EVALUATION_SEED_OFFSET), "--eval-episodes", str(args.eval_episodes)]
+                      + (["--capture-video"] if args.capture_video else []))
 
 
 if __name__ == "__main__":

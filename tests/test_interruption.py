@@ -3,10 +3,14 @@
 import builtins
 import errno
 import io
+import json
 import os
+import queue
+import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -38,7 +42,7 @@ def test_interrupted_and_resumed_run_ends_like_an_uninterrupted_one(script, tmp_
     assert run(script, *common, output_dir=tmp_path / "whole").returncode == 0
     # the same run, Ctrl-C after episode 12 (past learning_starts), then resumed
     code, stdout, stderr = interrupt_after(script, common, "episode 12/24", tmp_path / "parts")
-    assert code == 0 and "continue with --resume" in stdout, stderr
+    assert code == 128 + signal.SIGINT and "continue with --resume" in stdout, stderr
     part_dir = only_run_dir(tmp_path / "parts")
     stopped_at = summary_of(part_dir)["episodes"]
     assert 12 <= stopped_at < 24
@@ -82,7 +86,7 @@ def test_signal_stops_with_checkpoint_and_summary(script, signum, tmp_path):
     sent = time.monotonic()
     stdout, stderr = process.communicate(timeout=60)
     assert time.monotonic() - sent < 10
-    assert process.returncode == 0, stderr
+    assert process.returncode == 128 + signum, stderr  # as shells report a process stopped by the signal
     assert "continue with --resume" in stdout
     run_dir = only_run_dir(tmp_path)
     summary = summary_of(run_dir)
@@ -136,6 +140,34 @@ def test_resume_is_exact_with_the_gap_options(tmp_path):
 
 
 # ---------------------------------------------------------------------------- faults at the edges (issue 9)
+def started(script, *args, output_dir, close_after=None):
+    """A run in a subprocess, and a queue of its output lines (None at the end). With close_after,
+    its stdout is closed after the line that starts so, like a terminal that is gone."""
+    command = [sys.executable, os.path.join(ROOT, script), *args, "--output-dir", str(output_dir)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    lines = queue.Queue()
+
+    def read():
+        for line in process.stdout:
+            lines.put(line)
+            if close_after and line.startswith(close_after):
+                process.stdout.close()
+                break
+        lines.put(None)
+
+    threading.Thread(target=read, daemon=True).start()
+    return process, lines
+
+
+def wait_for(lines, start, timeout=120):
+    deadline = time.monotonic() + timeout
+    while True:
+        line = lines.get(timeout=max(deadline - time.monotonic(), 0.01))
+        assert line is not None, f"the run ended before printing {start!r}"
+        if line.startswith(start):
+            return
+
+
 def one_error_line(result):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
@@ -260,3 +292,84 @@ def test_a_resume_removes_what_a_killed_write_left(tmp_path):
     resumed = run_in_process("maddpg.py", "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", "5")
     assert resumed.returncode == 0, resumed.stderr
     assert not os.path.exists(stale) and os.path.exists(live)
+
+
+def test_a_signal_during_the_final_evaluation_ends_it_after_returns_and_summary(tmp_path):
+    process, lines = started("maddpg.py", *SHORT, "--save-model", "--eval-episodes", "100000", output_dir=tmp_path)
+    try:
+        wait_for(lines, "checkpoint written")
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=30) == 128 + signal.SIGINT
+    finally:
+        process.kill()
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert summary["status"] == "finished" and summary["episodes"] == 24
+    assert summary["evaluation"]["status"] == "interrupted by SIGINT"
+    with open(os.path.join(run_dir, "returns.csv")) as f:
+        assert len(f.read().splitlines()) == 25
+    # the evaluation reruns from the checkpoint with the command the summary gives
+    words = shlex.split(summary["evaluation"]["rerun"])
+    assert words[:3] == ["python", "maddpg.py", "--evaluate"]
+    words[words.index("--eval-episodes") + 1] = "2"
+    assert run_in_process(*words[1:]).returncode == 0
+    with open(os.path.join(run_dir, "evaluation.json")) as f:
+        assert json.load(f)["episodes"] == 2
+
+
+def test_a_kill_during_the_final_evaluation_keeps_returns_and_summary(tmp_path):
+    process, lines = started("maddpg_ps.py", *SHORT, "--save-model", "--eval-episodes", "100000", output_dir=tmp_path)
+    try:
+        wait_for(lines, "evaluating over 100000 episodes")
+    finally:
+        process.kill()
+    process.wait()
+    run_dir = only_run_dir(tmp_path)
+    assert summary_of(run_dir)["status"] == "finished" and os.path.exists(os.path.join(run_dir, "returns.csv"))
+
+
+def test_sighup_stops_like_sigterm_even_without_a_terminal(tmp_path):
+    # the terminal is gone: every print after the signal's fails
+    process, lines = started("maddpg_ps.py", *SHORT, "--total-episodes", "100000", "--print-every", "20",
+                             output_dir=tmp_path, close_after="SIGHUP: stopping after this episode")
+    try:
+        wait_for(lines, "episode 20/")
+        process.send_signal(signal.SIGHUP)
+        assert process.wait(timeout=30) == 128 + signal.SIGHUP
+    finally:
+        process.kill()
+    assert "Traceback" not in process.stderr.read()
+    run_dir = only_run_dir(tmp_path)
+    summary = summary_of(run_dir)
+    assert summary["status"] == "interrupted" and 20 <= summary["episodes"] < 100000
+    assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == summary["episodes"]
+
+
+def test_signals_at_start_up_and_in_evaluate_leave_nothing_half_made(tmp_path):
+    # Ctrl-C while torch is imported: status 130, no traceback, nothing written
+    process, _ = started("maddpg.py", *SHORT, output_dir=tmp_path / "early")
+    time.sleep(0.8)
+    process.send_signal(signal.SIGINT)
+    assert process.wait(timeout=60) == 128 + signal.SIGINT
+    assert "Traceback" not in process.stderr.read()
+    assert not os.path.exists(tmp_path / "early") or all(  # unless the signal came as training began
+        summary_of(os.path.join(tmp_path / "early", d))["status"] == "interrupted" for d in os.listdir(tmp_path / "early"))
+    # SIGTERM while the run directory is made: a whole interrupted run (one episode), not an empty folder
+    script = ("import os, runpy, signal, sys; from torch.utils.tensorboard import SummaryWriter; init = SummaryWriter.__init__\n"
+              "def slow(self, *a, **k): os.kill(os.getpid(), signal.SIGTERM); init(self, *a, **k)\n"
+              "SummaryWriter.__init__ = slow; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
+    made = subprocess.run([sys.executable, "-c", script, os.path.join(ROOT, "maddpg_ps.py"), *SHORT,
+                           "--output-dir", str(tmp_path / "made")], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    assert made.returncode == 128 + signal.SIGTERM, made.stderr
+    run_dir = only_run_dir(tmp_path / "made")
+    assert summary_of(run_dir)["status"] == "interrupted" and summary_of(run_dir)["episodes"] == 1
+    # Ctrl-C during --evaluate: status 130, no traceback, no evaluation.json
+    process, lines = started("maddpg_ps.py", "--evaluate", os.path.join(run_dir, "checkpoint.pt"),
+                             "--eval-episodes", "100000", output_dir=tmp_path / "unused")
+    try:
+        wait_for(lines, "evaluating ")
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=30) == 128 + signal.SIGINT
+    finally:
+        process.kill()
+    assert "Traceback" not in process.stderr.read() and not os.path.exists(os.path.join(run_dir, "evaluation.json"))
