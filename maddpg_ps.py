@@ -1117,8 +1117,10 @@ def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
         validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
         if args.evaluate:
             checkpoint = load_checkpoint(args.evaluate)
-            # the architecture is the checkpoint's
+            # the architecture is the checkpoint's, and so is the reward unless --reward is typed
             args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
+            if "reward" not in flags_on_command_line(sys.argv[1:]):
+                args.reward = checkpoint["args"]["reward"]
     except ConfigError as error:
         fail(str(error))
     return args, checkpoint

@@ -151,7 +151,10 @@ class FastParallelEnv:
     of a step's time), not any computation that produces a number.
 
     The action check is the ClipOutOfBoundsWrapper's: an action outside its Box (or not float32)
-    is clipped to it, with PettingZoo's warning; a NaN action is PettingZoo's error."""
+    is clipped to it, with PettingZoo's warning; a NaN action or a wrong shape is PettingZoo's error.
+    Equal means: everything returned, and the env's random stream. The raw env's own AEC bookkeeping
+    (agents, agent_selection, _cumulative_rewards) is not advanced, and render_mode "human" is not
+    drawn at every step: the scripts use neither."""
 
     def __init__(self, parallel_env: Any):
         self._parallel = parallel_env  # spaces, metadata, render, close
@@ -185,6 +188,7 @@ class FastParallelEnv:
             if not space.contains(action):
                 if np.isnan(action).any():
                     EnvLogger.error_nan_action()
+                assert space.shape == action.shape, f"action should have shape {space.shape}, has shape {action.shape}"
                 EnvLogger.warn_action_out_of_bound(action=action, action_space=space, backup_policy="clipping to space")
                 action = np.clip(action, space.low, space.high)
             raw.current_actions[index] = action
@@ -321,8 +325,7 @@ def team_reward(env_id: str, env: Any, rewards: np.ndarray) -> float:
         return float(rewards.sum())
     if env_id == "simple_reference":
         world = env.unwrapped.world
-        return float(-sum(np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))
-                          for agent in world.agents if agent.goal_a is not None and agent.goal_b is not None))
+        return float(-sum(np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos)) for agent in world.agents))
     raise ConfigError(f"--reward team does not apply to {env_id}")
 
 

@@ -288,3 +288,18 @@ def test_a_path_over_the_system_limit_is_one_line_and_leaves_nothing(small_check
     os.makedirs(out)
     assert_one_line_error(run_in_process(script, *SHORT, output_dir=out), "cannot write the TensorBoard log in")
     assert os.listdir(out) == []
+
+
+def test_evaluate_takes_the_reward_of_the_checkpoint(tmp_path):
+    result = run("maddpg.py", *SHORT, "--total-episodes", "4", "--reward", "team", "--save-model", output_dir=tmp_path)
+    assert result.returncode == 0, result.stderr
+    checkpoint = os.path.join(only_run_dir(tmp_path), "checkpoint.pt")
+    evaluations = []
+    for extra in ([], ["--reward", "env"]):
+        out = run("maddpg.py", "--evaluate", checkpoint, "--eval-episodes", "2", *extra)
+        assert out.returncode == 0, out.stderr
+        with open(os.path.join(only_run_dir(tmp_path), "evaluation.json")) as f:
+            evaluations.append(json.load(f)["return_per_agent"])
+    shared, own = evaluations
+    # the shared reward of an episode is 2 * (the sum of mpe2's) - 25 N, below 3 times one agent's own
+    assert shared["agent_0"] < 3 * own["agent_0"] < 0
