@@ -219,6 +219,8 @@ GAP_CONDITIONS = [
     Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule", short="remainder carried"),
     Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True, short="shared reward"),
     Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True, short="shared reward, 60000 ep"),
+    Condition("shared reward, 60000 episodes, --share-optimizer-state", "gap_spread60k_team_optstate",
+              "gap_spread60k_team", team=True, paired=False, short="shared reward, 60000 ep, optimizer state"),
     Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True, short="shared reward, N=5"),
     Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5, short="published N=5"),
     Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid", short="--agent-id"),

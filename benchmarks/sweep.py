@@ -139,6 +139,10 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
     pair("gap_spread_schedule", spread3, PS_DEFAULT, 10000, {"n_agents": 3})
     ps_only("gap_spread_train33", spread3, [*PS_DEFAULT, "--train-every", "33"], 10000, {"n_agents": 3})
     ps_only("gap_spread_optstate", spread3, [*PS_DEFAULT, "--share-optimizer-state"], 10000, {"n_agents": 3})
+    # the best remedy at 10000 episodes, at the paper's budget and reward; on the PettingZoo backend,
+    # as gap_spread60k_team ran (its MADDPG runs are the reference)
+    ps_only("gap_spread60k_team_optstate", [*spread3, "--reward", "team", "--env-backend", "pettingzoo"],
+            [*PS_DEFAULT, "--share-optimizer-state"], 60000, {"n_agents": 3})
     # chasing with aligned critics, on the constant schedule: fig4_worldcomm's MADDPG-PS ran the
     # schedule before the carried remainder, which shared exactly as the constant one for 99% of it
     ps_only("gap_worldcomm_aligned", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
