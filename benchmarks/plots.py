@@ -257,7 +257,9 @@ def plot_gap() -> None:
     ax = axes[1, 0]
     for experiment, label, name, color, style in (("gap_spread_schedule", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
                                                   ("gap_spread_schedule", "MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"], "-"),
-                                                  ("gap_spread_train33", "MADDPG-PS", "MADDPG-PS --train-every 33", "tab:green", "-")):
+                                                  ("gap_spread_train33", "MADDPG-PS", "MADDPG-PS --train-every 33", "tab:green", "-"),
+                                                  ("gap_spread_optstate", "MADDPG-PS", "MADDPG-PS --share-optimizer-state",
+                                                   "tab:red", "-")):
         series = gap_series(rows, experiment, label, 1.0)
         if not series:
             continue
@@ -266,7 +268,7 @@ def plot_gap() -> None:
         mean_band(ax, grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], name, color, style)
     ax.set_xlabel("training seconds (this machine, two runs at a time)")
     ax.set_ylabel("mpe2 return per agent, last-1000-episode mean")
-    ax.set_title("navigation N=3, 10000 episodes: updates per step", fontsize=10)
+    ax.set_title("navigation N=3, 10000 episodes: the two remedies (green, red ran later, under other load)", fontsize=9)
     ax.legend(fontsize=8)
     ax = axes[1, 1]
     names, diffs, lows, highs = [], [], [], []
