@@ -1,7 +1,7 @@
 """Run the paper's experiments as a resumable matrix of (script, scenario, configuration, seed).
 
     python benchmarks/sweep.py run --experiments fig4_spread fig4_tag --seeds 1 2 3 4 5
-    python benchmarks/sweep.py run --all              # the whole matrix (hours: see README)
+    python benchmarks/sweep.py run --all              # the whole matrix (hours: see docs/results.md)
     python benchmarks/sweep.py list --all             # what would run, and what is done
     python benchmarks/sweep.py collect                # tidy CSVs from every finished run
 
