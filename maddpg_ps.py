@@ -398,13 +398,14 @@ def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) 
 
 @torch.no_grad()
 def clip_grad_norm_per_tensor_fast_(parameters: list[torch.Tensor], max_norm: float) -> None:
-    """clip_grad_norm_per_tensor_ in two fused calls over all tensors instead of three small ops
-    per tensor: the hot path (about 2x faster per call here, 8% of a policy evolution at N=3),
-    tested equal to the plain function."""
+    """clip_grad_norm_per_tensor_ in five fused calls over all tensors instead of three small ops
+    per tensor: the hot path, tested equal to the plain function. `max_norm / x` is computed as
+    torch computes it for a tensor x, reciprocal then product, so the two agree bit for bit."""
     grads = [p.grad for p in parameters if p.grad is not None]
-    norms = torch.stack(torch._foreach_norm(grads))
-    scales = max_norm / norms.clamp(min=max_norm)
-    torch._foreach_mul_(grads, list(scales.unbind()))
+    scales = torch._foreach_clamp_min(torch._foreach_norm(grads), max_norm)
+    torch._foreach_reciprocal_(scales)
+    torch._foreach_mul_(scales, max_norm)
+    torch._foreach_mul_(grads, scales)
 
 
 @torch.no_grad()
@@ -412,6 +413,13 @@ def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
     """[L15] theta' <- tau * theta + (1 - tau) * theta'."""
     for target_param, param in zip(target.parameters(), source.parameters()):
         target_param.lerp_(param, tau)
+
+
+@torch.no_grad()
+def soft_update_fast_(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """soft_update_ in one fused call over all tensors instead of one per tensor: the hot path,
+    tested equal to the plain function."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
 
 
 # ---------------------------------------------------------------------------- parameter sharing
@@ -574,16 +582,21 @@ def act_joint(class_weights: list[list[tuple[np.ndarray, np.ndarray]]], joint_ob
 # ---------------------------------------------------------------------------- replay buffer
 class ReplayBuffer:
     """[L7] Transitions of all agents, stored joint: one row holds every agent's observation (in
-    agent order, concatenated), every action, every reward and every next observation, so that a
-    minibatch for one agent is four row gathers. Overwrites the oldest row when full."""
+    agent order, concatenated), every action, every reward, every next observation and the
+    termination flag, side by side in one array, so that a minibatch is one gather of contiguous
+    rows (on a full 1e6-row buffer each row drawn is one miss of the memory cache, not five).
+    `obs`, `actions`, `rewards`, `next_obs` and `terminated` are views of its columns.
+    Overwrites the oldest row when full."""
+
+    FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
 
     def __init__(self, capacity: int, obs_dims: list[int], action_dims: list[int]):
         self.capacity = capacity
-        self.obs = np.zeros((capacity, sum(obs_dims)), dtype=np.float32)
-        self.actions = np.zeros((capacity, sum(action_dims)), dtype=np.float32)
-        self.rewards = np.zeros((capacity, len(obs_dims)), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, sum(obs_dims)), dtype=np.float32)
-        self.terminated = np.zeros((capacity, 1), dtype=np.float32)
+        widths = (sum(obs_dims), sum(action_dims), len(obs_dims), sum(obs_dims), 1)
+        self.columns = dict(zip(self.FIELDS, slices_of(list(widths))))
+        self.rows = np.zeros((capacity, sum(widths)), dtype=np.float32)
+        for name, columns in self.columns.items():
+            setattr(self, name, self.rows[:, columns])
         self.pos = 0
         self.size = 0
 
@@ -597,24 +610,22 @@ class ReplayBuffer:
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> tuple[torch.Tensor, ...]:
-        """[L10] Uniform with replacement, like openai/maddpg's make_index."""
+        """[L10] Uniform with replacement, like openai/maddpg's make_index. Returns (obs, actions,
+        rewards, next_obs, terminated), column views of one gathered (batch_size, width) tensor."""
         index = rng.integers(0, self.size, size=batch_size)
-        return tuple(
-            torch.from_numpy(np.take(array, index, axis=0)).to(device)  # np.take: 2x faster than array[index]
-            for array in (self.obs, self.actions, self.rewards, self.next_obs, self.terminated)
-        )
+        batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: 2x faster than rows[index]
+        return tuple(batch[:, columns] for columns in self.columns.values())
 
     def state_dict(self) -> dict[str, Any]:
         # The filled rows where they are, with the write position: a restored buffer draws the
         # same minibatches from the same generator state, also after it has wrapped around.
-        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy())
-                  for name in ("obs", "actions", "rewards", "next_obs", "terminated")}
+        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy()) for name in self.FIELDS}
         return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
-        for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
+        for name in self.FIELDS:
             getattr(self, name)[:state["size"]] = state[name].numpy()
         self.size, self.pos = state["size"], state["pos"]
 
@@ -662,8 +673,8 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update
-    soft_update_(target_actors[i], actors[i], args.tau)
-    soft_update_(target_critics[i], critics[i], args.tau)
+    soft_update_fast_(target_actors[i], actors[i], args.tau)
+    soft_update_fast_(target_critics[i], critics[i], args.tau)
     return qf_loss.item(), pg_loss.item(), q.mean().item()
 
 

@@ -68,7 +68,7 @@ def test_fast_clip_equals_the_plain_one(algo):
             p.grad = g.clone()
         clip(list(critic.parameters()), 0.5)
         copies.append([p.grad.clone() for p in critic.parameters()])
-    assert all(torch.allclose(a, b, rtol=1e-6, atol=0) for a, b in zip(*copies))
+    assert all(torch.equal(a, b) for a, b in zip(*copies))  # bit for bit: the same numbers on the hot path
     assert any(torch.equal(a, g) for a, g in zip(copies[0], grads))  # the small ones untouched
 
 
@@ -81,6 +81,20 @@ def test_soft_update_hand_values(algo):
     assert target.weight.item() == pytest.approx(0.99 * 1 + 0.01 * 3)
     assert target.bias.item() == pytest.approx(0.1)
     assert source.weight.item() == 3.0
+
+
+def test_fast_soft_update_equals_the_plain_one(algo):
+    torch.manual_seed(0)
+    source, target = algo.Critic(6, 4, 8), algo.Critic(6, 4, 8)
+    plain, fast = algo.Critic(6, 4, 8), algo.Critic(6, 4, 8)
+    plain.load_state_dict(target.state_dict()), fast.load_state_dict(target.state_dict())
+    for _ in range(3):
+        algo.soft_update_(plain, source, 0.01)
+        algo.soft_update_fast_(fast, source, 0.01)
+    assert all(torch.equal(a, b) for a, b in zip(plain.parameters(), fast.parameters()))
+    # and it moved: (1 - 0.99^3) of the way to the source
+    moved = [(f - t) / (s - t) for f, t, s in zip(fast.parameters(), target.parameters(), source.parameters())]
+    assert torch.allclose(moved[0], torch.full_like(moved[0], 1 - 0.99 ** 3), atol=1e-4)
 
 
 def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
@@ -154,6 +168,21 @@ def test_buffer_wraps_around_and_keeps_agents_joint(algo):
         assert torch.equal(a, b)
     copy.add(np.full(3, 9), np.full(4, 9), np.zeros(2), np.zeros(3), False)  # overwrites the oldest (2)
     assert sorted(copy.obs[:, 0]) == [3, 4, 9]
+
+
+def test_buffer_draws_whole_rows_as_indexing_would(algo):
+    # one gather of joint rows: every field of a drawn transition is the row's own, as if each
+    # array were indexed apart with the same indices (the layout of the buffer before issue 10)
+    rng = np.random.default_rng(3)
+    buffer = algo.ReplayBuffer(50, [3, 2], [2, 3])
+    fields = [rng.random((40, width), dtype=np.float32) for width in (5, 5, 2, 5, 1)]
+    for row in range(40):
+        buffer.add(*[field[row] for field in fields[:4]], bool(fields[4][row, 0] > 0.5))
+    batch = buffer.sample(64, np.random.default_rng(7), torch.device("cpu"))
+    index = np.random.default_rng(7).integers(0, 40, size=64)
+    fields[4] = (fields[4] > 0.5).astype(np.float32)
+    for drawn, field in zip(batch, fields):
+        assert torch.equal(drawn, torch.from_numpy(field[index]))
 
 
 def make_agents(algo, n=3, obs_dim=4, parts=(5,), hidden=8, seed=0):
