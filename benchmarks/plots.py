@@ -15,6 +15,7 @@ import csv
 import json
 import os
 from collections import defaultdict
+from typing import Any
 
 import matplotlib
 
@@ -43,28 +44,39 @@ def plot_speed() -> None:
     with open(path) as f:
         data = json.load(f)
     rows = data["summary"]
+
+    def median(value: Any) -> float:  # speed.py writes {"median", "low", "high"} since issue 10
+        return value["median"] if isinstance(value, dict) else value
+
     ns = [row["n_agents"] for row in rows]
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
-    width = 0.27
     x = np.arange(len(ns))
-    left.bar(x - width, [r["floor_s_per_1000"] for r in rows], width, label="env floor (random actions)", color="tab:gray")
-    left.bar(x, [r["maddpg_s_per_1000"] for r in rows], width, label="MADDPG", color=COLORS["MADDPG"])
-    left.bar(x + width, [r["maddpg_ps_s_per_1000"] for r in rows], width, label="MADDPG-PS", color=COLORS["MADDPG-PS"])
+    bars = [("floor_pettingzoo_s_per_1000", "env floor, mpe2 parallel_env", "tab:gray"),
+            ("floor_fast_s_per_1000", "env floor, fast backend (the default)", "silver"),
+            ("maddpg_s_per_1000", "MADDPG", COLORS["MADDPG"]),
+            ("maddpg_ps_s_per_1000", "MADDPG-PS", COLORS["MADDPG-PS"])]
+    bars = [bar for bar in bars if bar[0] in rows[0]]
+    width = 0.8 / len(bars)
+    for k, (key, label, color) in enumerate(bars):
+        left.bar(x + (k - (len(bars) - 1) / 2) * width, [r[key] for r in rows], width, label=label, color=color)
     left.set_xticks(x, [f"N={n}" for n in ns])
     left.set_ylabel("seconds per 1000 episodes (median)")
     left.set_title("simple_spread: whole run")
-    left.legend()
-    right.plot(ns, [r["ps_over_maddpg_wall"] for r in rows], "o-", label="whole run, measured")
+    left.legend(fontsize=8)
+    right.plot(ns, [median(r["ps_over_maddpg_wall"]) for r in rows], "o-", label="whole run, measured")
     right.plot(ns, [PAPER_WHOLE_RUN_RATIO[n] for n in ns], "s--", label="whole run, paper (Fig. 6)")
-    right.plot(ns, [r["ps_over_maddpg_policy_evolution"] for r in rows], "o-", label="policy evolution, measured")
+    right.plot(ns, [median(r["ps_over_maddpg_policy_evolution"]) for r in rows], "o-", label="policy evolution, measured")
     right.plot(ns, [1 / n for n in ns], "k:", label="cost model Eq.(2)/Eq.(1) = 1/N")
+    right.plot(ns, [1.1 / n for n in ns], color="0.6", linestyle=":", label="1.1/N (issue 10's bound)")
     right.set_xticks(ns)
     right.set_xlabel("agents N")
     right.set_ylabel("MADDPG-PS / MADDPG time")
     right.set_ylim(0, 1.05)
-    right.set_title("time ratio (median of alternating pairs)")
+    right.set_title("time ratio (median of alternating rounds)")
     right.legend(fontsize=8)
-    fig.tight_layout()
+    fig.text(0.01, 0.01, f"{data['command']}; {data['date']}; {data['machine']['cpu_count']} cores, one torch thread",
+             fontsize=7, color="0.4")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     out = os.path.join(RESULTS, "speed.png")
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
