@@ -503,6 +503,27 @@ def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int]
 
 
 @torch.no_grad()
+def share_within_class_fast_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
+                             share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
+                             critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
+                             optimizers: Optional[dict[str, list[torch.optim.Optimizer]]] = None) -> None:
+    """share_within_class_ in one fused lerp over every receiving tensor of every network, instead
+    of one call per tensor (24 (N - 1) of them): the hot path, tested equal to the plain function.
+    With noise, aligned critic columns or shared optimizer state it is the plain function."""
+    if noise_std > 0 or critic_columns is not None or optimizers is not None:
+        share_within_class_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns, optimizers)
+        return
+    receiving, sending = [], []
+    for kind in share_nets:
+        sent = list(networks[kind][source].parameters())
+        for k in indices:
+            if k != source:
+                receiving += networks[kind][k].parameters()
+                sending += sent
+    torch._foreach_lerp_(receiving, sending, alpha)
+
+
+@torch.no_grad()
 def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[torch.Tensor],
                         sender: torch.optim.Optimizer, sender_params: list[torch.Tensor], alpha: float,
                         first_columns: Optional[torch.Tensor]) -> None:
@@ -715,7 +736,7 @@ def policy_evolution(buffer: ReplayBuffer, networks: dict[str, list[nn.Module]],
         if sharing and len(indices) > 1 and due:  # [Alg1 L12]
             share_start = time.perf_counter()
             for _ in range(due):
-                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
+                share_within_class_fast_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
                                     share_rng, critic_columns,
                                     optimizers if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
             shared[class_name] = {"source": updated[0], "shares": due, "seconds": time.perf_counter() - share_start}

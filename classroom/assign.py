@@ -92,7 +92,11 @@ EXERCISES = [
               "tests/test_ps.py::test_share_noise_is_added_to_what_each_agent_receives",
               "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
               "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
-              "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters")),
+              "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
+              "tests/test_ps.py::test_fast_sharing_equals_the_plain_one"),
+             twins=(("share_within_class_fast_",
+                     "    share_within_class_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns,\n"
+                     "                        optimizers)  # the exercise\n"),)),
 ]
 BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
 
