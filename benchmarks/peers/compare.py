@@ -1,0 +1,246 @@
+"""maddpg.py against AgileRL's MADDPG and the env floor, in alternating rounds (issue 10.3).
+
+Two Pythons: this driver, the env floor and maddpg.py run with the project's Python
+(`--project-python`, default: the one running this script); AgileRL runs with its own virtual
+environment's Python (`--agilerl-python`, default /work/venv-agilerl/bin/python; see
+benchmarks/peers/README.md for installing it), because agilerl 2.58 needs pettingzoo<1.27.
+
+    python benchmarks/peers/compare.py --rounds 3 --episodes 1000
+
+Each round runs, one after another and each in a fresh process with one torch/BLAS thread, in an
+order that alternates between rounds:
+  floor    benchmarks/speed.py's floor: `--episodes` episodes of the same env (mpe_utils.make_env,
+           the same backend) with random float32 actions;
+  maddpg   maddpg.py with its defaults (learning from 25600 transitions), for `--warmup-episodes`
+           + `--episodes` episodes; the window is the last `--episodes`, timed from the training
+           clock at each episode's end (returns.csv);
+  agilerl  benchmarks/peers/agilerl_maddpg.py, the same settings and the same window;
+  agilerl_grouped (optional, --kinds) the same with AgileRL's default grouping of agent_0..agent_N-1
+           into one shared actor and critic.
+The warm-up is the 1024 episodes (25600 transitions) before learning starts, so in both windows
+learning runs all the way: 250 policy evolutions / learn calls per 1000 episodes (maddpg.py's first
+evolution, at the warm-up's last step, is outside its window; AgileRL's first is at the window's
+first step, as its loop checks `idx_step % learn_step == 0` before counting the step).
+benchmarks/speed.py instead times episodes 1-1000 with --learning-starts 1024 (learning in 96% of
+them); the numbers here are per 1000 learning episodes in both programs.
+
+Ratios are taken within a round; the report gives their median and range over the rounds.
+Writes benchmarks/peers/results/agilerl_<tag>.json and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from importlib import metadata
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+import speed  # noqa: E402  the floor and the one-thread environment of benchmarks/speed.py
+
+KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped")
+
+
+def one_thread_env() -> dict[str, str]:
+    return {**os.environ, **speed.ONE_THREAD}
+
+
+def run_floor(args: argparse.Namespace) -> dict:
+    """speed.py's floor; for --env-backend pettingzoo, the same function over mpe2's parallel_env."""
+    if args.env_backend == "fast":
+        return speed.run_floor(argparse.Namespace(env=args.env, episodes=args.episodes, max_cycles=args.max_cycles),
+                               args.n_agents)
+    code = (f"import sys, functools; sys.path.insert(0, {ROOT!r}); sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); "
+            f"import mpe_utils, speed; mpe_utils.make_env = functools.partial(mpe_utils.make_env, backend='pettingzoo'); "
+            f"print(speed.floor_seconds({args.env!r}, {args.n_agents}, {args.episodes}, {args.max_cycles}, 0))")
+    out = subprocess.run([args.project_python, "-c", code], check=True, capture_output=True, text=True,
+                         env=one_thread_env())
+    seconds = float(out.stdout.strip().splitlines()[-1])
+    return {"wall_seconds": seconds, "seconds_per_1000_episodes": seconds / args.episodes * 1000}
+
+
+def evolutions_between(first_step: int, last_step: int, learning_starts: int, every: int) -> int:
+    """maddpg.py's policy evolutions at env steps in [first_step, last_step]: at every step s with
+    s % every == 0 once s transitions (>= learning_starts) are stored."""
+    low = max(first_step, learning_starts)
+    if last_step < low:
+        return 0
+    return last_step // every - (low - 1) // every
+
+
+def run_maddpg(args: argparse.Namespace) -> dict:
+    total = args.warmup_episodes + args.episodes
+    with tempfile.TemporaryDirectory() as out_dir:
+        command = [args.project_python, os.path.join(ROOT, "maddpg.py"), "--env", args.env,
+                   "--n-agents", str(args.n_agents), "--total-episodes", str(total),
+                   "--learning-starts", str(args.learning_starts), "--max-cycles", str(args.max_cycles),
+                   "--env-backend", args.env_backend, "--torch-threads", "1", "--output-dir", out_dir,
+                   "--print-every", str(total), "--seed", str(args.seed)]
+        subprocess.run(command, check=True, capture_output=True, text=True, env=one_thread_env())
+        (run,) = os.listdir(out_dir)
+        with open(os.path.join(out_dir, run, "summary.json")) as f:
+            summary = json.load(f)
+        with open(os.path.join(out_dir, run, "returns.csv")) as f:
+            rows = list(csv.DictReader(f))
+    elapsed = {int(row["episode"]): float(row["elapsed_seconds"]) for row in rows}
+    end_steps = {int(row["episode"]): int(row["env_step"]) for row in rows}
+    start = elapsed[args.warmup_episodes] if args.warmup_episodes else 0.0
+    window = elapsed[total] - start
+    first_step = end_steps[args.warmup_episodes] + 1 if args.warmup_episodes else 1
+    in_window = evolutions_between(first_step, end_steps[total], args.learning_starts, 100)
+    # summary.json has the evolutions' total time only: the window's share is the mean per evolution
+    evolution = summary["policy_evolution_seconds"] * in_window / max(summary["policy_evolutions"], 1)
+    return {"wall_seconds": window, "seconds_per_1000_episodes": window / args.episodes * 1000,
+            "learn_seconds": evolution, "learn_s_per_1000_episodes": evolution / args.episodes * 1000,
+            "learn_calls": in_window, "whole_run_wall_seconds": summary["wall_seconds"],
+            "policy_evolutions": summary["policy_evolutions"], "torch_version": summary["torch_version"]}
+
+
+def run_agilerl(args: argparse.Namespace, grouped: bool) -> dict:
+    command = [args.agilerl_python, os.path.join(HERE, "agilerl_maddpg.py"), "--env", args.env,
+               "--n-agents", str(args.n_agents), "--max-cycles", str(args.max_cycles),
+               "--env-backend", args.env_backend, "--episodes", str(args.episodes),
+               "--warmup-episodes", str(args.warmup_episodes), "--learning-starts", str(args.learning_starts),
+               "--seed", str(args.seed), "--torch-threads", "1", *(["--grouped"] if grouped else [])]
+    out = subprocess.run(command, check=True, capture_output=True, text=True, env=one_thread_env())
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["wall_seconds"] = result["window_seconds"]
+    return result
+
+
+def package_versions(packages: tuple[str, ...]) -> dict[str, str]:
+    found = {}
+    for package in packages:
+        try:
+            found[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            found[package] = "not installed"
+    return found
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def median_range(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="simple_spread")
+    parser.add_argument("--n-agents", type=int, default=3)
+    parser.add_argument("--max-cycles", type=int, default=25)
+    parser.add_argument("--env-backend", default="fast", choices=["fast", "pettingzoo"],
+                        help="the env of all three (maddpg.py's default: fast)")
+    parser.add_argument("--episodes", type=int, default=1000, help="timed episodes per run (the window)")
+    parser.add_argument("--learning-starts", type=int, default=25600, help="maddpg.py's default, passed to both")
+    parser.add_argument("--warmup-episodes", type=int, default=None,
+                        help="untimed episodes before the window (default: --learning-starts / --max-cycles)")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--kinds", nargs="+", default=["floor", "maddpg", "agilerl"], choices=KINDS)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--project-python", default=sys.executable, help="runs the floor and maddpg.py")
+    parser.add_argument("--agilerl-python", default="/work/venv-agilerl/bin/python",
+                        help="the AgileRL venv's python (benchmarks/peers/requirements.txt)")
+    parser.add_argument("--tag", default=None, help="results file: benchmarks/peers/results/agilerl_<tag>.json")
+    args = parser.parse_args()
+    if args.env != "simple_spread":
+        parser.error("only simple_spread is wired here (its --n-agents)")
+    if args.warmup_episodes is None:
+        args.warmup_episodes = -(-args.learning_starts // args.max_cycles)
+    if any(kind.startswith("agilerl") for kind in args.kinds) and not os.path.exists(args.agilerl_python):
+        parser.error(f"--agilerl-python {args.agilerl_python} does not exist; see benchmarks/peers/README.md")
+
+    rows = []
+    started = time.strftime("%Y-%m-%d %H:%M:%S")
+    for round_index in range(args.rounds):
+        order = args.kinds if round_index % 2 == 0 else args.kinds[::-1]
+        for kind in order:
+            load_before = os.getloadavg()[0]
+            if kind == "floor":
+                result = run_floor(args)
+            elif kind == "maddpg":
+                result = run_maddpg(args)
+            else:
+                result = run_agilerl(args, grouped=kind == "agilerl_grouped")
+            rows.append({"round": round_index, "kind": kind, "loadavg_1min_before": load_before, **result})
+            learn = (f"  learn {result['learn_s_per_1000_episodes']:6.2f}" if "learn_s_per_1000_episodes" in result else "")
+            print(f"round {round_index} {kind:15s} {result['seconds_per_1000_episodes']:7.2f} s/1000 ep{learn}"
+                  f"  (load {load_before:.2f})", flush=True)
+
+    def per_round(kind: str, key: str = "wall_seconds") -> list[float]:
+        return [row[key] for row in rows if row["kind"] == kind]
+
+    summary: dict = {"s_per_1000_episodes": {kind: median_range(per_round(kind, "seconds_per_1000_episodes"))
+                                             for kind in args.kinds}}
+    learn_kinds = [kind for kind in args.kinds if kind != "floor"]
+    summary["learn_s_per_1000_episodes"] = {kind: median_range(per_round(kind, "learn_s_per_1000_episodes"))
+                                            for kind in learn_kinds}
+    ratios = {}
+    for kind in learn_kinds:
+        if kind != "maddpg" and "maddpg" in args.kinds:
+            ratios[f"{kind}_over_maddpg"] = median_range(
+                [a / m for a, m in zip(per_round(kind), per_round("maddpg"))])
+            ratios[f"{kind}_learn_over_maddpg_learn"] = median_range(
+                [a / m for a, m in zip(per_round(kind, "learn_seconds"), per_round("maddpg", "learn_seconds"))])
+        if "floor" in args.kinds:
+            # the floor runs --episodes episodes, the others' windows as many: seconds compare directly
+            ratios[f"{kind}_over_floor"] = median_range([k / f for k, f in zip(per_round(kind), per_round("floor"))])
+    summary["ratios_within_round"] = ratios
+
+    agilerl_rows = [row for row in rows if row["kind"].startswith("agilerl")]
+    report = {
+        "command": " ".join(["python", "benchmarks/peers/compare.py", *sys.argv[1:]]),
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "date": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "repo_commit": git_commit(),
+        "versions": {"project": package_versions(("torch", "mpe2", "pettingzoo", "numpy")),
+                     "agilerl_venv": agilerl_rows[0]["versions"] if agilerl_rows else None},
+        "settings": {"env": args.env, "n_agents": args.n_agents, "max_cycles": args.max_cycles,
+                     "env_backend": args.env_backend, "episodes": args.episodes,
+                     "warmup_episodes": args.warmup_episodes, "learning_starts": args.learning_starts,
+                     "seed": args.seed, "rounds": args.rounds, "kinds": args.kinds,
+                     "agilerl": agilerl_rows[0]["settings"] if agilerl_rows else None},
+        "summary": summary, "runs": rows,
+    }
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    tag = args.tag or f"{args.env}_n{args.n_agents}_{args.env_backend}"
+    path = os.path.join(HERE, "results", f"agilerl_{tag}.json")
+    with open(path, "w") as f:
+        json.dump(report, f, indent=2)
+
+    print(f"\n{args.env} N={args.n_agents}, env backend {args.env_backend}, {args.rounds} rounds, "
+          f"{args.episodes} episodes after {args.warmup_episodes} warm-up episodes (learning on throughout)")
+    print("| run | s / 1000 episodes | of which learning | / floor | / maddpg.py |")
+    print("| --- | --- | --- | --- | --- |")
+
+    def cell(entry: dict | None, digits: int = 2) -> str:
+        if entry is None:
+            return ""
+        return f"{entry['median']:.{digits}f} ({entry['min']:.{digits}f}-{entry['max']:.{digits}f})"
+
+    for kind in args.kinds:
+        print(f"| {kind} | {cell(summary['s_per_1000_episodes'][kind])} "
+              f"| {cell(summary['learn_s_per_1000_episodes'].get(kind))} "
+              f"| {cell(ratios.get(f'{kind}_over_floor'))} | {cell(ratios.get(f'{kind}_over_maddpg'))} |")
+    print(f"written {os.path.relpath(path, ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
