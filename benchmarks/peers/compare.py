@@ -55,13 +55,10 @@ def one_thread_env() -> dict[str, str]:
 
 
 def run_floor(args: argparse.Namespace) -> dict:
-    """speed.py's floor; for --env-backend pettingzoo, the same function over mpe2's parallel_env."""
-    if args.env_backend == "fast":
-        return speed.run_floor(argparse.Namespace(env=args.env, episodes=args.episodes, max_cycles=args.max_cycles),
-                               args.n_agents)
-    code = (f"import sys, functools; sys.path.insert(0, {ROOT!r}); sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); "
-            f"import mpe_utils, speed; mpe_utils.make_env = functools.partial(mpe_utils.make_env, backend='pettingzoo'); "
-            f"print(speed.floor_seconds({args.env!r}, {args.n_agents}, {args.episodes}, {args.max_cycles}, 0))")
+    """speed.py's floor on the chosen backend, run with the project's Python."""
+    code = (f"import sys; sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); import speed; "
+            f"print(speed.floor_seconds({args.env!r}, {args.n_agents}, {args.episodes}, {args.max_cycles}, 0, "
+            f"{args.env_backend!r}))")
     out = subprocess.run([args.project_python, "-c", code], check=True, capture_output=True, text=True,
                          env=one_thread_env())
     seconds = float(out.stdout.strip().splitlines()[-1])
