@@ -4,6 +4,7 @@
     python benchmarks/sweep.py run --all              # the whole matrix (hours: see docs/results.md)
     python benchmarks/sweep.py list --all             # what would run, and what is done
     python benchmarks/sweep.py collect                # tidy CSVs from every finished run
+    python benchmarks/sweep.py list --all --paper-budget   # the paper's 60000 episodes: core-hours per experiment
 
 Each run is a subprocess of maddpg.py or maddpg_ps.py with one torch thread, `--jobs` at a time
 (default: one per core). A run whose summary.json says "finished" is skipped; one that was
@@ -37,6 +38,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEEP_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "sweeps", "runs")
 RESULTS_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "results")
 PS_DEFAULT = ["--share-every", "100", "--alpha", "0.95"]
+PAPER_EPISODES = 60000  # the paper's budget per run (--paper-budget)
 
 
 @dataclass(frozen=True)
@@ -62,18 +64,23 @@ class Run:
         return os.path.join(SWEEP_DIR, self.run_id)
 
 
-def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
-    """The matrix. `scale` multiplies every episode budget (1.0: the budgets in the README)."""
-    def n(episodes: int) -> int:
-        return max(int(episodes * scale), 1)
+def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> dict[str, list[Run]]:
+    """The matrix. `scale` multiplies every episode budget (1.0: the budgets in the README).
+    `paper_budget` gives the paper's experiments and the ablations the paper's 60000 episodes; time_n
+    (a timing, per 1000 episodes) and the gap_* study (whose budgets are its conditions: 10000
+    episodes beside 60000) keep their own."""
+    def n(episodes: int, own_budget: bool = False) -> int:
+        return max(int((PAPER_EPISODES if paper_budget and not own_budget else episodes) * scale), 1)
 
     matrix: dict[str, list[Run]] = {}
 
     def pair(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
         runs = matrix.setdefault(name, [])
+        own = name.startswith("gap_")
         for seed in seeds:
-            runs.append(Run(name, "maddpg.py", tuple(env_args), (), seed, n(episodes), "MADDPG", tags))
-            runs.append(Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes), "MADDPG-PS", tags))
+            runs.append(Run(name, "maddpg.py", tuple(env_args), (), seed, n(episodes, own), "MADDPG", tags))
+            runs.append(Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes, own), "MADDPG-PS",
+                            tags))
 
     # Fig. 4 and 5: the three scenarios, the paper's sharing classes
     pair("fig4_spread", ["--env", "simple_spread", "--n-agents", "3"], PS_DEFAULT, 10000, {"n_agents": 3})
@@ -90,8 +97,8 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
         runs = matrix.setdefault("time_n", [])
         env_args = ("--env", "simple_spread", "--n-agents", str(agents))
         for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
-            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0], n(1000),
-                            label, {"n_agents": agents}))
+            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0],
+                            n(1000, own_budget=True), label, {"n_agents": agents}))
     # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return), 3000
     # episodes (3/10 of fig4_spread, to fit the budget), against the defaults at the same budget;
     # MADDPG's reference is fig4_spread's MADDPG over the same episodes (its runs do not depend on
@@ -131,8 +138,8 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
          {"n_agents": 5})
 
     def ps_only(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
-        matrix[name] = [Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes), "MADDPG-PS", tags)
-                        for seed in seeds]
+        matrix[name] = [Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes, own_budget=True),
+                            "MADDPG-PS", tags) for seed in seeds]
 
     # the carried remainder alone; its MADDPG runs are also the same-session reference (time, and
     # returns.csv's elapsed seconds) of the MADDPG-PS-only options below
@@ -158,6 +165,62 @@ def experiments(seeds: list[int], scale: float) -> dict[str, list[Run]]:
                 Run("ablation_schedule", "maddpg_ps.py", tuple(spread3), tuple(flags), seed, n(3000),
                     f"MADDPG-PS {label}", {"n_agents": 3}))
     return matrix
+
+
+# The committed timings, not RESULTS_DIR's: SWEEP_ROOT moves the results (the tests' tiny runs)
+# but the estimate should stay the one measured on the project's machine.
+TIMINGS = os.path.join(ROOT, "benchmarks", "results", "runs.csv")
+
+
+def measured_seconds(path: str = TIMINGS) -> dict[tuple[str, str, int], float]:
+    """Mean seconds per 1000 episodes (the whole run's) of each (experiment, label, N) in a
+    collected runs.csv; {} where there is none."""
+    if not os.path.exists(path):
+        return {}
+    samples: dict[tuple[str, str, int], list[float]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            key = (row["experiment"], row["label"], int(row["n_agents"]))
+            samples.setdefault(key, []).append(float(row["seconds_per_1000_episodes"]))
+    return {key: sum(values) / len(values) for key, values in samples.items()}
+
+
+def core_hours(runs: list[Run], seconds: dict[tuple[str, str, int], float]) -> tuple[float, int]:
+    """Estimated core-hours of `runs` (each uses one core) from measured seconds per 1000 episodes,
+    scaled to each run's budget, and how many runs have no measurement (left out of the sum)."""
+    hours, unmeasured = 0.0, 0
+    for run in runs:
+        key = (run.experiment, run.label, run.tags.get("n_agents", 0))
+        if key in seconds:
+            hours += seconds[key] * run.episodes / 1000 / 3600
+        else:
+            unmeasured += 1
+    return hours, unmeasured
+
+
+def estimate_lines(selected: list[Run], todo: list[Run]) -> list[str]:
+    """Per experiment: runs, episodes per run, core-hours; then the total, and what is left to run."""
+    seconds = measured_seconds()
+    lines = ["estimate: seconds per 1000 episodes measured in benchmarks/results/runs.csv (2 cores, two runs "
+             "at a time, one core each) times each run's episodes"]
+    for name in dict.fromkeys(run.experiment for run in selected):
+        runs = [run for run in selected if run.experiment == name]
+        hours, unmeasured = core_hours(runs, seconds)
+        episodes = sorted({run.episodes for run in runs})
+        lines.append(f"  {name:28s} {len(runs):4d} runs x {'/'.join(map(str, episodes)):>6s} episodes: about "
+                     f"{hours:7.1f} core-hours" + (f" ({unmeasured} runs without a measurement)" if unmeasured else ""))
+    total, unmeasured = core_hours(selected, seconds)
+    left, left_unmeasured = core_hours(todo, seconds)
+    lines.append(f"  in all: about {total:.1f} core-hours; still to run: {len(todo)} runs, about {left:.1f} core-hours"
+                 + (f" (+{left_unmeasured} runs without a measurement)" if left_unmeasured else ""))
+    return lines
+
+
+def todo_estimate(todo: list[Run]) -> str:
+    """`run`'s line on what it starts, so that nobody starts a cluster's week unawares."""
+    hours, unmeasured = core_hours(todo, measured_seconds())
+    return (("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings measured "
+            "here (`list` shows them per experiment)" + (f"; {unmeasured} runs without a measurement" if unmeasured else ""))
 
 
 def adopt(run: Run) -> None:
@@ -226,6 +289,7 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     todo = [r for r in selected if status(r) != "finished"]
     print(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, {args.jobs} at a time",
           flush=True)
+    print(todo_estimate(todo), flush=True)
     done, start = 0, time.time()
     # threads, each waiting for one subprocess
     pool = ThreadPoolExecutor(max_workers=args.jobs)
@@ -335,14 +399,19 @@ def main() -> None:
     parser.add_argument("action", choices=["run", "list", "collect"])
     parser.add_argument("--experiments", nargs="*", default=[], help="experiment names (see list --all)")
     parser.add_argument("--all", action="store_true", help="every experiment")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="default 1 2 3 4 5; with --paper-budget, the paper's six: 1 2 3 4 5 6")
     parser.add_argument("--scale", type=float, default=1.0, help="multiplies every episode budget")
+    parser.add_argument("--paper-budget", action="store_true",
+                        help=f"the paper's {PAPER_EPISODES} episodes per run (time_n and gap_* keep theirs); "
+                             "`list` shows the core-hours it takes")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs (default: one per core)")
     parser.add_argument("--checkpoint-every", type=int, default=1000, help="episodes between a run's checkpoints")
     parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
     parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
     args = parser.parse_args()
-    matrix = experiments(args.seeds, args.scale)
+    seeds = args.seeds or ([1, 2, 3, 4, 5, 6] if args.paper_budget else [1, 2, 3, 4, 5])
+    matrix = experiments(seeds, args.scale, args.paper_budget)
     names = list(matrix) if args.all or (args.action == "collect" and not args.experiments) else args.experiments
     unknown = [name for name in names if name not in matrix]
     if unknown or not names:
@@ -351,8 +420,10 @@ def main() -> None:
         parser.error("--jobs must be >= 1")
     selected = [run for name in names for run in matrix[name]]
     if args.action == "list":
-        for run in selected:
-            print(f"{status(run):10s} {run.run_id}")
+        statuses = [status(run) for run in selected]
+        for run, state in zip(selected, statuses):
+            print(f"{state:10s} {run.run_id}")
+        print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses) if state != "finished"])))
     elif args.action == "run":
         cmd_run(args, selected)
     else:
