@@ -5,12 +5,15 @@
     python benchmarks/sweep.py list --all             # what would run, and what is done
     python benchmarks/sweep.py collect                # tidy CSVs from every finished run
     python benchmarks/sweep.py list --all --paper-budget   # the paper's 60000 episodes: core-hours per experiment
+    python benchmarks/sweep.py run --all --backend ray --address HEAD:6379   # on a Ray cluster (docs/cluster.md)
 
 Each run is a subprocess of maddpg.py or maddpg_ps.py with one torch thread, `--jobs` at a time
 (default: one per core). A run whose summary.json says "finished" is skipped; one that was
 stopped (Ctrl-C on the sweep, a closed laptop) left a checkpoint, with its replay buffer, every
 `--checkpoint-every` episodes and continues from it with --resume, exactly as if never stopped.
 Runs live in benchmarks/sweeps/runs/<run id>/ (not committed; `collect` gathers what is).
+With `--backend ray` each run is one Ray task of one CPU, on a cluster (`--address`) or a local Ray,
+with the same folder, skipping and resuming (docs/cluster.md); `collect` works on either's runs.
 
 `collect` writes benchmarks/results/:
   runs.csv     one row per run: its configuration, timings and final return per class
@@ -21,17 +24,26 @@ Runs live in benchmarks/sweeps/runs/<run id>/ (not committed; `collect` gathers 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import ctypes
 import glob
 import gzip
+import hashlib
 import json
+import logging
 import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import time
+import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any, Callable, NoReturn
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # SWEEP_ROOT moves both folders (the tests use it)
@@ -220,13 +232,16 @@ def todo_estimate(todo: list[Run]) -> str:
     """`run`'s line on what it starts, so that nobody starts a cluster's week unawares."""
     hours, unmeasured = core_hours(todo, measured_seconds())
     return (("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings measured "
-            "here (`list` shows them per experiment)" + (f"; {unmeasured} runs without a measurement" if unmeasured else ""))
+            "here (`list` shows them per experiment)"
+            + (f"; {unmeasured} runs without a measurement" if unmeasured else ""))
 
 
-def adopt(run: Run) -> None:
+def adopt(run: Run, owner: bool = False) -> None:
     """Give a run's folder its stable name. The scripts name it {env}__{exp_name}__{seed}__{time};
-    a sweep killed before renaming it leaves it so, and the next sweep finds it here."""
-    if not os.path.isdir(run.run_dir) and not running(run):
+    a sweep killed before renaming it leaves it so, and the next sweep finds it here. `owner`: the
+    caller is the run's only writer (a Ray task: Ray starts an attempt once the last one is gone),
+    so the pid file, which may name a process of another node, is not asked."""
+    if not os.path.isdir(run.run_dir) and (owner or not running(run)):
         found = sorted(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*")))
         if found:
             os.rename(found[-1], run.run_dir)
@@ -266,8 +281,11 @@ def command_of(run: Run, checkpoint_every: int) -> list[str]:
             "--exp-name", run.run_id]
 
 
-def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
-    """One run in a subprocess; its run directory is renamed to the run id (stable across resumes)."""
+def execute(run: Run, checkpoint_every: int, isolated: bool = False) -> tuple[Run, int, float]:
+    """One run in a subprocess; its run directory is renamed to the run id (stable across resumes).
+    `isolated` (a Ray task): the run is shielded from the worker's signals and dies with it, and
+    ray.cancel reaches it once, as SIGINT: it checkpoints, and the cancel is raised again once the
+    run has exited (wait_passing_stop)."""
     start = time.time()
     if os.path.isdir(run.run_dir) and not os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
         shutil.rmtree(run.run_dir)  # a run killed before its first checkpoint starts again
@@ -275,15 +293,63 @@ def execute(run: Run, checkpoint_every: int) -> tuple[Run, int, float]:
     os.makedirs(SWEEP_DIR, exist_ok=True)
     log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
     pid_path = os.path.join(SWEEP_DIR, f"{run.run_id}.pid")
+    stop: BaseException | None = None
     with open(log_path, "a") as log:
-        process = subprocess.Popen(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+        options = {"start_new_session": True, "preexec_fn": die_with_parent(os.getpid())} if isolated else {}
+        process = subprocess.Popen(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env,
+                                   cwd=ROOT, **options)
         with open(pid_path, "w") as f:
             f.write(str(process.pid))
-        code = process.wait()
+        if isolated:
+            code, stop = wait_passing_stop(process)
+        else:
+            code = process.wait()
     os.remove(pid_path)
     adopt(run)
+    if stop is not None:
+        raise stop
     return run, code, time.time() - start
 
+
+def die_with_parent(parent: int) -> Callable[[], None]:
+    """The preexec_fn of a run under a Ray worker. Ray's worker blocks SIGINT, and a child inherits
+    the mask: unblocked, or the run's Ctrl-C handling (its checkpoint on stop) would never run.
+    On Linux the run also gets SIGKILL when the worker dies (a killed worker, a lost node's
+    raylet), so that no orphan writes the run's folder beside the retry that resumes it; its
+    checkpoints are written whole (temporary name, then rename), so the last one stays good."""
+    libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None  # loaded before the fork
+
+    def preexec() -> None:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+        if libc is not None:
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+            if os.getppid() != parent:  # the worker died before prctl: nothing would kill this run
+                os._exit(1)
+    return preexec
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def wait_passing_stop(process: subprocess.Popen) -> tuple[int, BaseException | None]:
+    """Wait for the run, polling: ray.cancel raises KeyboardInterrupt in the task without a signal
+    (the worker blocks SIGINT), which a blocking wait() would never see. A cancel is passed to the
+    run as SIGINT, once: a second signal would kill it before its checkpoint. The SystemExit of the
+    worker's SIGTERM (ray stop, a preempted node) is not passed on, since whoever sent it may have
+    signalled the run too (a batch system signals every process of a job): the run stops on its
+    own signal, if it got one, or dies with the worker. Returns the exit status and the stop."""
+    stop: BaseException | None = None
+    while True:
+        try:
+            return process.wait(timeout=0.5), stop
+        except subprocess.TimeoutExpired:
+            pass
+        except KeyboardInterrupt as error:
+            if not isinstance(stop, KeyboardInterrupt):
+                process.send_signal(signal.SIGINT)
+            stop = error
+        except SystemExit as error:
+            stop = stop or error
 
 def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     todo = [r for r in selected if status(r) != "finished"]
@@ -308,6 +374,243 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
         sys.exit(130)
     pool.shutdown()
+
+
+# ------------------------------------------------------------------------------ the Ray backend
+# Each run is one Ray task of one CPU, scheduled across the cluster; the task runs execute() on its
+# worker's node, as the local backend runs it here. docs/cluster.md says how to start a cluster.
+RAY_MISSING = "error: --backend ray needs Ray: pip install -r requirements-cluster.txt"
+RAY_RETRIES = 3  # further attempts of a run whose worker or node is lost, or whose process is killed
+PROGRESS_SECONDS = 300  # a progress line at least this often; also whenever a count changes
+
+
+class RunLost(Exception):
+    """A run stopped by a signal that its task did not send (the OOM killer, a kill, a preempted
+    node's SIGTERM). Ray retries the task (retry_exceptions), and the retry resumes the run from
+    its checkpoint, as it does for a lost worker or node."""
+
+
+class Board:
+    """A Ray actor: the runs that a worker has started, for the driver's count of running runs
+    (plain Ray has no task-state API without its dashboard)."""
+
+    def __init__(self) -> None:
+        self.started: dict[str, str] = {}
+
+    def start(self, run_id: str, node: str) -> None:
+        self.started[run_id] = node
+
+    def snapshot(self) -> dict[str, str]:
+        return dict(self.started)
+
+
+def node_sweep_dir(node_dir: str | None, sweep_dir: str) -> str:
+    """Where a node that does not see the driver's sweep folder keeps its runs: one folder per
+    driver folder, so that two sweeps' runs never mix, under --node-dir or the node's temp folder."""
+    digest = hashlib.sha256(sweep_dir.encode()).hexdigest()[:12]
+    return os.path.join(node_dir or os.path.join(tempfile.gettempdir(), "maddpg-sweep"), digest, "runs")
+
+
+def ray_task(job: dict) -> dict:
+    """One run, on a Ray worker. Where the worker sees the driver's sweep folder (its token file),
+    the run lives there, as with the local backend, and a retry on any node resumes it. Elsewhere
+    it lives in a node-local folder, and the result carries its small files (all but checkpoint.pt)
+    for the driver to write into its own folder; its checkpoints then stay on that node."""
+    global SWEEP_DIR  # this worker's: each task sets it, and a worker runs one task at a time
+    shared = os.path.exists(os.path.join(job["sweep_dir"], job["token"]))
+    SWEEP_DIR = job["sweep_dir"] if shared else node_sweep_dir(job["node_dir"], job["sweep_dir"])
+    run = Run(**job["run"])
+    node = socket.gethostname()
+    if job["board"] is not None:
+        job["board"].start.remote(run.run_id, node)  # not awaited: a lost board costs only the count
+    adopt(run, owner=True)  # an earlier attempt's folder, still under the scripts' name
+    code, seconds = 0, 0.0
+    if status(run) != "finished":  # finished (its result lost with an earlier driver): only its files
+        _, code, seconds = execute(run, job["checkpoint_every"], isolated=True)
+    if code < 0 or code > 128:  # the scripts exit 0, 1, 2 or 128 + a signal; < 0: killed
+        raise RunLost(f"{run.run_id} stopped by a signal (exit {code}) on {node}")
+    result = {"code": code, "seconds": seconds, "node": node, "shared": shared}
+    if not shared:
+        result["files"] = run_files(run)
+    return result
+
+
+def run_files(run: Run) -> dict[str, bytes]:
+    """A run's small files, by name: all but checkpoint.pt (with its buffer, up to about 0.5 GB) and
+    temporaries; its log under the key "../<run id>.log", where the local backend keeps it."""
+    files = {}
+    if os.path.isdir(run.run_dir):
+        for name in sorted(os.listdir(run.run_dir)):
+            path = os.path.join(run.run_dir, name)
+            if os.path.isfile(path) and name != "checkpoint.pt" and ".tmp" not in name:
+                with open(path, "rb") as f:
+                    files[name] = f.read()
+    log = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
+    if os.path.exists(log):
+        with open(log, "rb") as f:
+            files[f"../{run.run_id}.log"] = f.read()
+    return files
+
+
+def write_back(run: Run, files: dict[str, bytes]) -> None:
+    """A node-local run's files into SWEEP_DIR/<run id>/, as the local backend leaves them, each
+    whole (temporary name, then rename) and summary.json last: status() never reads a finished
+    summary beside a missing returns.csv."""
+    os.makedirs(run.run_dir, exist_ok=True)
+    allowed = {f"../{run.run_id}.log"}
+    for name in sorted(files, key=lambda name: name == "summary.json"):
+        if name not in allowed and os.path.basename(name) != name:
+            continue  # only the run's own files, never a path elsewhere
+        path = os.path.normpath(os.path.join(run.run_dir, name))
+        with open(f"{path}.tmp{os.getpid()}", "wb") as f:
+            f.write(files[name])
+        os.replace(f"{path}.tmp{os.getpid()}", path)
+
+
+def say(text: str) -> None:
+    """A progress line; dropped where the terminal is gone (SIGHUP), which must not stop the sweep."""
+    with contextlib.suppress(OSError):
+        print(text, flush=True)
+
+
+def ray_error_line(error: BaseException) -> str:
+    """The one line that says why a task failed: a RayTaskError's last line is the exception."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return lines[-1] if lines else type(error).__name__
+
+
+def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    # The task, its exception and the board by the module's name, not __main__'s: a worker imports
+    # them from benchmarks/, which Ray puts on every worker's path (the driver script's folder; the
+    # repository must be at the same path on every node), instead of unpickling copies
+    import sweep
+
+    todo = [r for r in selected if status(r) != "finished"]
+    if not todo:  # no cluster to start or join for nothing
+        say(f"{len(selected)} runs, {len(selected)} already finished, 0 to run")
+        return
+    try:
+        if args.address is None:  # "local": a new Ray on this machine, even if one is running here
+            ray.init(address="local", num_cpus=args.jobs or os.cpu_count() or 1, include_dashboard=False,
+                     log_to_driver=False, logging_level=logging.WARNING)
+        else:
+            ray.init(address=args.address, log_to_driver=False, logging_level=logging.WARNING)
+    except (ConnectionError, RuntimeError, ValueError) as error:
+        fail(f"--address {args.address}: no Ray cluster there ({ray_error_line(error)}); start one with "
+             "`ray start --head` (docs/cluster.md)")
+    except KeyboardInterrupt:  # Ray retries an unreachable address for minutes
+        say("stopped before any run started")
+        sys.exit(130)
+    # a terminal's Ctrl-C reaches the driver only (Ray's processes ignore it; workers have their own
+    # process group); SIGTERM and SIGHUP stop the sweep as Ctrl-C does (Ray's SIGTERM handler would exit)
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.default_int_handler)
+    nodes = [node for node in ray.nodes() if node.get("Alive")]
+    cpus = int(ray.cluster_resources().get("CPU", 0))
+    # with an address, --jobs caps the runs in flight (a shared cluster); else Ray fills every CPU
+    window = args.jobs if args.address is not None and args.jobs else len(todo)
+    say(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, on Ray: {cpus} CPUs "
+        f"on {len(nodes)} node{'s' if len(nodes) != 1 else ''}"
+        + (f", {window} at a time" if window < len(todo) else ""))
+    say(todo_estimate(todo))
+    os.makedirs(SWEEP_DIR, exist_ok=True)
+    token = f".ray-{uuid.uuid4().hex}"  # a worker that sees this file sees the driver's sweep folder
+    with open(os.path.join(SWEEP_DIR, token), "w") as f:
+        f.write(f"written by the sweep driver on {socket.gethostname()}, pid {os.getpid()}\n")
+    task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=[sweep.RunLost])(sweep.ray_task)
+    # the board on the driver's node (soft): it lives and dies with the sweep, not with a worker node
+    board = ray.remote(num_cpus=0)(sweep.Board).options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+        ray.get_runtime_context().get_node_id(), soft=True)).remote()
+    queue, refs = list(todo), {}
+    done: list[Run] = []
+    failed: list[Run] = []
+    start, last_line, last_counts = time.time(), 0.0, None
+
+    def submit() -> None:
+        while queue and len(refs) < window:
+            run = queue.pop(0)
+            job = {"run": {f.name: getattr(run, f.name) for f in fields(run)},  # plain data: no class to unpickle
+                   "checkpoint_every": args.checkpoint_every, "sweep_dir": SWEEP_DIR, "token": token,
+                   "node_dir": args.node_dir, "board": board}
+            refs[task.remote(job)] = run
+
+    def counts() -> tuple[int, int, int, int]:
+        try:
+            started = ray.get(board.snapshot.remote(), timeout=10)
+        except Exception:  # a lost board: count nothing as running rather than stop the sweep
+            started = {}
+        in_flight = {run.run_id for run in refs.values()}
+        running = len(in_flight & set(started))
+        return len(done), running, len(failed), len(todo) - len(done) - len(failed) - running
+
+    def progress(now: tuple[int, int, int, int] | None = None) -> str:
+        ended = len(done) + len(failed)
+        left = (time.time() - start) / ended * (len(todo) - ended) if ended else None
+        return ("done {}, running {}, failed {}, pending {}".format(*(now or counts()))
+                + (f", about {left / 60:.0f} min left" if left is not None else ""))
+
+    def finish(ref: Any) -> None:
+        run = refs.pop(ref)
+        try:
+            result = ray.get(ref)
+        except ray.exceptions.TaskCancelledError:
+            return  # stopped on the driver's Ctrl-C: its checkpoint continues it
+        except ray.exceptions.RayError as error:  # retries spent, a lost node without retries left, ...
+            failed.append(run)
+            say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: failed: {ray_error_line(error)}; {progress()}")
+            return
+        if not result["shared"]:
+            write_back(run, result["files"])
+        state = status(run)
+        (done if state == "finished" else failed).append(run)
+        say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: {state} (exit {result['code']}) in "
+            f"{result['seconds'] / 60:.1f} min on {result['node']}; {progress()}")
+
+    try:
+        try:
+            submit()
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=10)
+                for ref in ready:
+                    finish(ref)
+                submit()
+                now = counts()
+                # a finished run's line has the counts; else a line when they change, or now and then
+                if not ready and (now != last_counts or time.time() - last_line > PROGRESS_SECONDS):
+                    say(progress(now))
+                if ready or now != last_counts or time.time() - last_line > PROGRESS_SECONDS:
+                    last_counts, last_line = now, time.time()
+        except KeyboardInterrupt:
+            say("stopping: each running run checkpoints and stops, and no other starts; the same command continues "
+                "them (Ctrl-C again: stop at once, losing what each did since its last checkpoint)")
+            queue.clear()
+            for ref in refs:
+                ray.cancel(ref)  # not force: the task gets KeyboardInterrupt and passes it to its run
+            try:
+                while refs:
+                    ready, _ = ray.wait(list(refs), num_returns=1, timeout=10)
+                    for ref in ready:
+                        finish(ref)
+            except KeyboardInterrupt:
+                pass
+            left = len(todo) - len(done) - len(failed)
+            say(f"stopped: {len(done)} finished, {len(failed)} failed; {left} to continue with the same command")
+            sys.exit(130)
+        say(f"{len(done)} finished, {len(failed)} failed" + (" (the same command runs the failed ones again; their "
+            f"logs: {SWEEP_DIR}/<run id>.log)" if failed else ""))
+    finally:
+        with contextlib.suppress(OSError):
+            os.remove(os.path.join(SWEEP_DIR, token))
+        ray.shutdown()
+
+
+def fail(message: str) -> NoReturn:
+    """Bad input: one line naming the problem, exit status 2, no traceback."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 RETURNS_INDEX_COLUMNS = ("episode", "env_step", "elapsed_seconds")
@@ -405,30 +708,52 @@ def main() -> None:
     parser.add_argument("--paper-budget", action="store_true",
                         help=f"the paper's {PAPER_EPISODES} episodes per run (time_n and gap_* keep theirs); "
                              "`list` shows the core-hours it takes")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs (default: one per core)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="parallel runs (default: one per core; with --backend ray, the local Ray's CPUs, or "
+                             "with --address a cap on the runs in flight, default none)")
     parser.add_argument("--checkpoint-every", type=int, default=1000, help="episodes between a run's checkpoints")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local",
+                        help="run: local (subprocesses on this machine) or ray (one Ray task per run: docs/cluster.md)")
+    parser.add_argument("--address", default=None,
+                        help="--backend ray: a running cluster's address (HOST:PORT, or auto for one started on this "
+                             "machine); without it a local Ray starts here")
+    parser.add_argument("--node-dir", default=None,
+                        help="--backend ray: where a node that does not see the sweep folder keeps its runs "
+                             "(default: its temp folder)")
     parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
     parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
     args = parser.parse_args()
+    if args.backend != "ray":
+        for flag, value in (("--address", args.address), ("--node-dir", args.node_dir)):
+            if value is not None:
+                fail(f"{flag} needs --backend ray (the local backend runs here, in {SWEEP_DIR})")
+    if args.jobs is not None and args.jobs < 1:
+        fail(f"--jobs must be >= 1, got {args.jobs}")
+    if args.backend == "ray" and args.action == "run":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            print(RAY_MISSING, file=sys.stderr)
+            sys.exit(2)
     seeds = args.seeds or ([1, 2, 3, 4, 5, 6] if args.paper_budget else [1, 2, 3, 4, 5])
     matrix = experiments(seeds, args.scale, args.paper_budget)
     names = list(matrix) if args.all or (args.action == "collect" and not args.experiments) else args.experiments
     unknown = [name for name in names if name not in matrix]
     if unknown or not names:
         parser.error(f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else ""))
-    if args.jobs < 1:
-        parser.error("--jobs must be >= 1")
     selected = [run for name in names for run in matrix[name]]
     if args.action == "list":
         statuses = [status(run) for run in selected]
         for run, state in zip(selected, statuses):
             print(f"{state:10s} {run.run_id}")
         print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses) if state != "finished"])))
+    elif args.action == "run" and args.backend == "ray":
+        cmd_run_ray(args, selected)
     elif args.action == "run":
+        args.jobs = args.jobs or os.cpu_count() or 1
         cmd_run(args, selected)
     else:
         cmd_collect(args, selected)
-
 
 if __name__ == "__main__":
     main()
