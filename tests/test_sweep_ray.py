@@ -4,6 +4,7 @@ start Ray skip where it is not installed (requirements-cluster.txt; CI installs 
 
 import csv
 import glob
+import importlib.util
 import json
 import os
 import signal
@@ -16,6 +17,10 @@ import pytest
 from helpers import ENV, ROOT
 
 SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
+# a mark, not importorskip in the test: the reference fixture (the local runs) is then not run for
+# nothing, and Ray is not imported into the test process (it puts its own packages on sys.path)
+needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                               reason="Ray is not installed: pip install -r requirements-cluster.txt")
 # fig4_spread at 11/100 of its budget: 1100 episodes per run, past learning_starts (1024 episodes),
 # so that the runs learn, share and resume a buffer that matters; MADDPG and MADDPG-PS, seed 1
 SMALL = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.11", "--checkpoint-every", "100"]
@@ -50,8 +55,8 @@ def local_sweep(tmp_path_factory):
     return root
 
 
+@needs_ray
 def test_ray_backend_gives_the_local_backends_runs(tmp_path, local_sweep):
-    pytest.importorskip("ray")
     result = subprocess.run([*SWEEP, "run", *SMALL, "--backend", "ray", "--jobs", "2"], capture_output=True, text=True,
                             env=sweep_env(tmp_path), timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -91,13 +96,13 @@ def wait_until(condition, timeout=120, what=""):
         time.sleep(0.02)
 
 
+@needs_ray
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the run dies with its worker on Linux (prctl)")
 def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_path, local_sweep):
     """The MADDPG run's worker is killed after its first checkpoint (as when a node dies): its run
     dies with it, Ray retries the task, and the retry resumes the checkpoint. Then Ctrl-C on the
     driver: both runs checkpoint and stop, exit 130, and the same command finishes them. Each ends
     with the numbers of the uninterrupted local runs."""
-    pytest.importorskip("ray")
     runs = tmp_path / "sweeps" / "runs"
     command = [*SWEEP, "run", *SMALL, "--backend", "ray"]
     # its own process group, as a terminal's foreground job, and Ctrl-C's default action even where
