@@ -99,10 +99,11 @@ def wait_until(condition, timeout=120, what=""):
 @needs_ray
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the run dies with its worker on Linux (prctl)")
 def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_path, local_sweep):
-    """The MADDPG run's worker is killed after its first checkpoint (as when a node dies): its run
-    dies with it, Ray retries the task, and the retry resumes the checkpoint. Then Ctrl-C on the
-    driver: both runs checkpoint and stop, exit 130, and the same command finishes them. Each ends
-    with the numbers of the uninterrupted local runs."""
+    """After their first checkpoint, the MADDPG run's worker is killed (as when a node dies: the run
+    dies with it, and Ray retries the task) and the MADDPG-PS run itself is killed (as by the OOM
+    killer: the task raises RunLost, which Ray retries); each retry resumes the checkpoint. Then
+    Ctrl-C on the driver: the runs checkpoint and stop, exit 130, and the same command finishes
+    them. Each ends with the numbers of the uninterrupted local run."""
     runs = tmp_path / "sweeps" / "runs"
     command = [*SWEEP, "run", *SMALL, "--backend", "ray"]
     # its own process group, as a terminal's foreground job, and Ctrl-C's default action even where
@@ -111,21 +112,27 @@ def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_pat
                               env=sweep_env(tmp_path), start_new_session=True,
                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     child = None
+    killed = {}
     try:
-        # the first attempt's folder still has the scripts' name ({env}__{exp_name}__{seed}__{time})
+        # a first attempt's folder still has the scripts' name ({env}__{exp_name}__{seed}__{time})
         wait_until(lambda: glob.glob(str(runs / f"*__{MADDPG_ID}__*" / "checkpoint.pt")), what="a first checkpoint")
         with open(runs / f"{MADDPG_ID}.pid") as f:
             child = int(f.read())
         os.kill(child, signal.SIGSTOP)  # frozen where it is, so that it cannot end before the kill
         worker = parent_of(child)
-        killed = time.time()
+        killed[MADDPG_ID] = time.time()
         os.kill(worker, signal.SIGKILL)
         wait_until(lambda: process_state(child) in (None, "Z"), timeout=10, what="the run to die with its worker")
-        # the retry renames the first attempt's folder to the run id (keeping its checkpoint's time),
-        # resumes it there and writes a checkpoint of its own
-        resumed = runs / MADDPG_ID / "checkpoint.pt"
-        wait_until(lambda: os.path.exists(resumed) and os.path.getmtime(resumed) > killed,
-                   what="the retry's own checkpoint")
+        wait_until(lambda: glob.glob(str(runs / f"*__{PS_ID}__*" / "checkpoint.pt")), what="MADDPG-PS's checkpoint")
+        with open(runs / f"{PS_ID}.pid") as f:
+            killed[PS_ID] = time.time()
+            os.kill(int(f.read()), signal.SIGKILL)
+        # each retry renames the first attempt's folder to the run id (keeping its checkpoint's
+        # time), resumes it there and writes a checkpoint of its own
+        for run_id, when in killed.items():
+            resumed = runs / run_id / "checkpoint.pt"
+            wait_until(lambda: os.path.exists(resumed) and os.path.getmtime(resumed) > when,
+                       what=f"{run_id}'s retry's own checkpoint")
         os.killpg(driver.pid, signal.SIGINT)
         stdout, _ = driver.communicate(timeout=120)
     finally:
@@ -135,13 +142,15 @@ def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_pat
             os.kill(child, signal.SIGKILL)
     assert driver.returncode == 130, stdout
     assert "stopping: each running run checkpoints and stops" in stdout and "Traceback" not in stdout
+    for run_id in (MADDPG_ID, PS_ID):
+        with open(runs / f"{run_id}.log") as f:
+            assert f.read().count("run directory") == 2, run_id  # killed once, then resumed
+        assert not glob.glob(str(runs / f"*__{run_id}__*"))  # the retry adopted the first attempt's folder
     with open(runs / f"{MADDPG_ID}.log") as f:
-        log = f.read()
-    assert log.count("run directory") == 2 and "SIGINT: stopping after this episode" in log  # killed, then stopped
+        assert "SIGINT: stopping after this episode" in f.read()
     with open(runs / MADDPG_ID / "summary.json") as f:
         stopped = json.load(f)
     assert stopped["status"] == "interrupted" and 100 <= stopped["episodes"] < 1100
-    assert not glob.glob(str(runs / f"*__{MADDPG_ID}__*"))  # the retry adopted the first attempt's folder
     again = subprocess.run(command, capture_output=True, text=True, env=sweep_env(tmp_path), timeout=300)
     assert again.returncode == 0, again.stdout + again.stderr
     assert "2 finished, 0 failed" in again.stdout or "1 finished, 0 failed" in again.stdout
