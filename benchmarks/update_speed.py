@@ -11,8 +11,13 @@ state, the same minibatches).
 
     python benchmarks/update_speed.py --n-agents 3 --blocks 10 --block-evolutions 20
 
-Writes benchmarks/results/update_speed_n<N>.json. The update measured here runs on warm caches:
-in a real run it follows 100 environment steps and costs 5-15% more (benchmarks/speed.py).
+    python benchmarks/update_speed.py --n-agents 3 --pauses 0 0.5 2 5 20 100 --no-compile --tag n3_pauses
+
+--pauses: one agent update right after a busy-wait of each length (milliseconds, in turn, 40
+times each; the first 5 rounds dropped), which touches no memory: how fast the update cools.
+
+Writes benchmarks/results/update_speed_n<N>.json. The updates measured here run back to back, on
+warm caches; in a run, the first after the environment's 100 steps costs more (docs/speed.md).
 """
 
 from __future__ import annotations
@@ -93,6 +98,8 @@ def main() -> None:
     parser.add_argument("--blocks", type=int, default=10, help="alternating blocks per variant")
     parser.add_argument("--block-evolutions", type=int, default=20, help="policy evolutions per block")
     parser.add_argument("--no-compile", action="store_true", help="time the eager update only")
+    parser.add_argument("--pauses", type=float, nargs="*", default=[], help="ms of busy-wait before one update")
+    parser.add_argument("--tag", default=None, help="results file: benchmarks/results/update_speed_<tag>.json")
     args = parser.parse_args()
     if min(args.n_agents, args.blocks, args.block_evolutions) < 1:
         parser.error("--n-agents, --blocks and --block-evolutions must be >= 1")
@@ -131,6 +138,26 @@ def main() -> None:
             seconds = evolve(state, update, rng, args.block_evolutions)
             per_update[name].append(seconds / args.block_evolutions / args.n_agents * 1000)
     maddpg.update_agent = eager_update
+    if args.pauses:
+        state = variants["eager"][0]
+        obs_slices, action_slices, action_parts = state["layout"]
+        after_pause: dict[float, list[float]] = {pause: [] for pause in args.pauses}
+        for round_ in range(40):
+            for pause in args.pauses:
+                start = time.perf_counter()
+                while time.perf_counter() - start < pause / 1000:
+                    pass
+                start = time.perf_counter()
+                batch = state["buffer"].sample(state["args"].batch_size, variants["eager"][2], torch.device("cpu"))
+                eager_update(0, batch, state["networks"]["actor"], state["networks"]["critic"],
+                             state["networks"]["target_actor"], state["networks"]["target_critic"],
+                             state["optimizers"]["actor"], state["optimizers"]["critic"], obs_slices, action_slices,
+                             action_parts, state["args"])
+                if round_ >= 5:
+                    after_pause[pause].append((time.perf_counter() - start) * 1000)
+        result["ms_per_update_after_pause"] = {str(pause): statistics.median(v) for pause, v in after_pause.items()}
+        for pause, values in after_pause.items():
+            print(f"after a {pause:6.1f} ms busy-wait: {statistics.median(values):.2f} ms per agent update (median)")
     for name, values in per_update.items():
         result[f"{name}_ms_per_agent_update"] = {"median": statistics.median(values), "low": min(values),
                                                  "high": max(values), "blocks": values}
@@ -143,7 +170,7 @@ def main() -> None:
         print(f"over a default run ({updates} agent updates): {result['default_run_seconds_saved_net_of_compile']:+.0f} s "
               f"saved net of compiling; compiled = eager numbers: max |difference| "
               f"{result['compiled_max_abs_difference_to_eager']:.2e}; deterministic: {result['compiled_deterministic']}")
-    path = os.path.join(ROOT, "benchmarks", "results", f"update_speed_n{args.n_agents}.json")
+    path = os.path.join(ROOT, "benchmarks", "results", f"update_speed_{args.tag or f'n{args.n_agents}'}.json")
     with open(path, "w") as f:
         json.dump(result, f, indent=2)
     print(f"written {path}")
