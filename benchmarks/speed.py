@@ -11,8 +11,10 @@ process with one torch/BLAS thread:
 The order inside a round alternates, ratios are taken within a round, and the median over
 rounds is reported (with the range). `--learning-starts` defaults to one batch (1024) so that
 every measured episode but the first 41 includes learning, as in 98% of a default 60000-episode
-run. "Acting, storing and logging" is what a run spends besides the fast floor and its policy
-evolutions, per environment step: (wall - policy evolution - floor_fast) / steps.
+run. "Acting, storing and logging" is what a run spends besides its environment and its policy
+evolutions, per environment step, timed in the run's own process (maddpg.py is run with its env's
+step() and reset() timed: TIMED_CHILD): (wall - policy evolution - env) / steps; the same against
+the fast floor's separate process is kept as ..._vs_floor.
 
     python benchmarks/speed.py                                  # MADDPG, simple_spread N=3
     python benchmarks/speed.py --ps --n-agents 2 3 4 5 --tag ps_2_3_4_5   # the table in docs/speed.md
@@ -90,20 +92,72 @@ def run_floor(args: argparse.Namespace, n_agents: int, backend: str) -> dict:
     return {"wall_seconds": seconds, "seconds_per_1000_episodes": seconds / args.episodes * 1000}
 
 
+# The script run in a child with its environment's step() and reset() timed in the same process:
+# a run's own environment seconds, so that what it spends besides the environment and its policy
+# evolutions is measured within one process (a floor run in another process varies by 10-20%).
+TIMED_CHILD = """
+import json, runpy, sys, time
+sys.path.insert(0, {root!r})
+import mpe_utils
+made, real_make_env = [], mpe_utils.make_env
+
+
+class TimedEnv:
+    \"\"\"The env as it is, with the seconds spent in its step() and reset().\"\"\"
+
+    def __init__(self, env):
+        self.env, self.seconds = env, 0.0
+
+    def step(self, actions):
+        start = time.perf_counter()
+        out = self.env.step(actions)
+        self.seconds += time.perf_counter() - start
+        return out
+
+    def reset(self, *args, **kwargs):
+        start = time.perf_counter()
+        out = self.env.reset(*args, **kwargs)
+        self.seconds += time.perf_counter() - start
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def make_env(*args, **kwargs):
+    made.append(TimedEnv(real_make_env(*args, **kwargs)))
+    return made[-1]
+
+
+mpe_utils.make_env = make_env
+sys.argv = {argv!r}
+try:
+    runpy.run_path(sys.argv[0], run_name="__main__")
+finally:
+    print("ENV_SECONDS", json.dumps([env.seconds for env in made]))
+"""
+
+
 def run_script(args: argparse.Namespace, script: str, n_agents: int, extra: list[str],
-               episodes: int | None = None, learning_starts: int | None = None) -> dict:
+               episodes: int | None = None, learning_starts: int | None = None, time_env: bool = False) -> dict:
     episodes = episodes or args.episodes
     with tempfile.TemporaryDirectory() as out_dir:
-        command = [sys.executable, os.path.join(ROOT, script), "--env", args.env, "--n-agents", str(n_agents),
-                   "--total-episodes", str(episodes), "--learning-starts", str(learning_starts or args.learning_starts),
-                   "--max-cycles", str(args.max_cycles), "--torch-threads", "1", "--output-dir", out_dir,
-                   "--print-every", str(episodes), *extra]
-        _, peak_rss = run_child(command)
+        argv = [os.path.join(ROOT, script), "--env", args.env, "--n-agents", str(n_agents),
+                "--total-episodes", str(episodes), "--learning-starts", str(learning_starts or args.learning_starts),
+                "--max-cycles", str(args.max_cycles), "--torch-threads", "1", "--output-dir", out_dir,
+                "--print-every", str(episodes), *extra]
+        command = ([sys.executable, "-c", TIMED_CHILD.format(root=ROOT, argv=argv)] if time_env
+                   else [sys.executable, *argv])
+        text, peak_rss = run_child(command)
         (run,) = os.listdir(out_dir)
         with open(os.path.join(out_dir, run, "summary.json")) as f:
             summary = json.load(f)
     keys = ("wall_seconds", "seconds_per_1000_episodes", "policy_evolution_seconds", "policy_evolutions", "sharing_seconds")
-    return {**{key: summary[key] for key in keys if key in summary}, "peak_rss_bytes": peak_rss}
+    result = {**{key: summary[key] for key in keys if key in summary}, "peak_rss_bytes": peak_rss}
+    if time_env:  # the training env is the first made (speed.py asks for no evaluation)
+        line = next(line for line in text.splitlines() if line.startswith("ENV_SECONDS"))
+        result["env_seconds"] = json.loads(line.split(" ", 1)[1])[0]
+    return result
 
 
 def buffer_row_bytes(env_id: str, n_agents: int, max_cycles: int) -> int:
@@ -191,7 +245,7 @@ def main() -> None:
                 if kind in FLOORS:
                     result = run_floor(args, n_agents, FLOORS[kind])
                 elif kind == "maddpg":
-                    result = run_script(args, "maddpg.py", n_agents, [])
+                    result = run_script(args, "maddpg.py", n_agents, [], time_env=True)
                 else:
                     result = run_script(args, "maddpg_ps.py", n_agents, args.ps_args.split())
                 rows.append({"n_agents": n_agents, "repeat": repeat, "kind": kind, **result})
@@ -219,7 +273,8 @@ def main() -> None:
             for floor in FLOORS:
                 entry[f"maddpg_over_{floor}"] = median_range(
                     [m / f for m, f in zip(walls, per_repeat(n, floor, "wall_seconds"))])
-            entry["acting_storing_logging_us_per_step"] = median_range(
+            # across processes: the run against the fast floor's separate run (noisy)
+            entry["acting_storing_logging_us_per_step_vs_floor"] = median_range(
                 [(w - e - f) / steps * 1e6 for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds"))])
             entry["maddpg_breakdown_s_per_1000"] = {
                 "env_floor_fast": statistics.median(per_repeat(n, "floor_fast", "wall_seconds")) / args.episodes * 1000,
@@ -228,6 +283,11 @@ def main() -> None:
                     w - e - f for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds")))
                 / args.episodes * 1000,
             }
+        # within the run's own process: its wall time less its policy evolutions and its env's step()
+        # and reset() (TIMED_CHILD)
+        entry["acting_storing_logging_us_per_step"] = median_range(
+            [(w - e - v) / steps * 1e6 for w, e, v in zip(walls, evolution, per_repeat(n, "maddpg", "env_seconds"))])
+        entry["maddpg_env_s_per_1000"] = statistics.median(per_repeat(n, "maddpg", "env_seconds")) / args.episodes * 1000
         if args.ps:
             ps_walls = per_repeat(n, "maddpg_ps", "wall_seconds")
             ps_evolution = per_repeat(n, "maddpg_ps", "policy_evolution_seconds")
