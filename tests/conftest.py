@@ -4,7 +4,7 @@ uses a temporary folder (every test that runs a script writes one)."""
 
 import pytest
 
-SLOW_MODULES = {"test_cli", "test_interruption", "test_learning", "test_classroom"}
+SLOW_MODULES = {"test_cli", "test_interruption", "test_learning", "test_classroom", "test_speed"}
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
