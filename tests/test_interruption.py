@@ -168,6 +168,17 @@ def wait_for(lines, start, timeout=120):
             return
 
 
+def signal_after(process, lines, start, signum):
+    """Send `signum` once the run prints a line starting with `start`; the run must then stop with
+    status 128 + signum (as shells report a process stopped by the signal). Killed if it does not."""
+    try:
+        wait_for(lines, start)
+        process.send_signal(signum)
+        assert process.wait(timeout=30) == 128 + signum
+    finally:
+        process.kill()
+
+
 def one_error_line(result):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
@@ -296,12 +307,7 @@ def test_a_resume_removes_what_a_killed_write_left(tmp_path):
 
 def test_a_signal_during_the_final_evaluation_ends_it_after_returns_and_summary(tmp_path):
     process, lines = started("maddpg.py", *SHORT, "--save-model", "--eval-episodes", "100000", output_dir=tmp_path)
-    try:
-        wait_for(lines, "checkpoint written")
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=30) == 128 + signal.SIGINT
-    finally:
-        process.kill()
+    signal_after(process, lines, "checkpoint written", signal.SIGINT)
     run_dir = only_run_dir(tmp_path)
     summary = summary_of(run_dir)
     assert summary["status"] == "finished" and summary["episodes"] == 24
@@ -332,12 +338,7 @@ def test_sighup_stops_like_sigterm_even_without_a_terminal(tmp_path):
     # the terminal is gone: every print after the signal's fails
     process, lines = started("maddpg_ps.py", *SHORT, "--total-episodes", "100000", "--print-every", "20",
                              output_dir=tmp_path, close_after="SIGHUP: stopping after this episode")
-    try:
-        wait_for(lines, "episode 20/")
-        process.send_signal(signal.SIGHUP)
-        assert process.wait(timeout=30) == 128 + signal.SIGHUP
-    finally:
-        process.kill()
+    signal_after(process, lines, "episode 20/", signal.SIGHUP)
     assert "Traceback" not in process.stderr.read()
     run_dir = only_run_dir(tmp_path)
     summary = summary_of(run_dir)
@@ -366,10 +367,5 @@ def test_signals_at_start_up_and_in_evaluate_leave_nothing_half_made(tmp_path):
     # Ctrl-C during --evaluate: status 130, no traceback, no evaluation.json
     process, lines = started("maddpg_ps.py", "--evaluate", os.path.join(run_dir, "checkpoint.pt"),
                              "--eval-episodes", "100000", output_dir=tmp_path / "unused")
-    try:
-        wait_for(lines, "evaluating ")
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=30) == 128 + signal.SIGINT
-    finally:
-        process.kill()
+    signal_after(process, lines, "evaluating ", signal.SIGINT)
     assert "Traceback" not in process.stderr.read() and not os.path.exists(os.path.join(run_dir, "evaluation.json"))

@@ -83,20 +83,6 @@ def test_soft_update_hand_values(algo):
     assert source.weight.item() == 3.0
 
 
-def test_fast_soft_update_equals_the_plain_one(algo):
-    torch.manual_seed(0)
-    source, target = algo.Critic(6, 4, 8), algo.Critic(6, 4, 8)
-    plain, fast = algo.Critic(6, 4, 8), algo.Critic(6, 4, 8)
-    plain.load_state_dict(target.state_dict()), fast.load_state_dict(target.state_dict())
-    for _ in range(3):
-        algo.soft_update_(plain, source, 0.01)
-        algo.soft_update_fast_(fast, source, 0.01)
-    assert all(torch.equal(a, b) for a, b in zip(plain.parameters(), fast.parameters()))
-    # and it moved: (1 - 0.99^3) of the way to the source
-    moved = [(f - t) / (s - t) for f, t, s in zip(fast.parameters(), target.parameters(), source.parameters())]
-    assert torch.allclose(moved[0], torch.full_like(moved[0], 1 - 0.99 ** 3), atol=1e-4)
-
-
 def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
     logits = torch.tensor([[1.0, 2.0, 0.0, -1.0, 0.5, 3.0, 0.0, 1.0, 2.0]])
     torch.manual_seed(0)
