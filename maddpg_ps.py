@@ -68,11 +68,57 @@ from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from typing import Any, Callable, Literal, NoReturn, Optional
 
+# Portable numerics (--numerics portable; docs/running.md, "Reproducibility"): the same floats on
+# every x86-64 CPU with AVX2, Intel or AMD. Each library picks its kernels by the CPU it finds when
+# it loads, so the caps go into the environment before numpy and torch are imported; a value
+# already set is kept. They cost about 1.1-1.2x a run's time (MKL's compatible path makes the matrix
+# products slower; docs/speed.md), so the default is native: each library's fastest kernels.
+PORTABLE_NUMERICS = {
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's vectorised kernels: AVX-512 CPUs would take avx512
+    "MKL_CBWR": "COMPATIBLE",  # MKL: one code path on Intel and AMD (AVX2 differs between the two vendors)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN's kernels
+    "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS, the acting path's matmuls: kernels differ per core type
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's own SIMD loops stop at AVX2
+}
+
+
+def numerics_on_command_line(argv: list[str]) -> str:
+    """--numerics as typed (--numerics X or --numerics=X), read before tyro parses the command line
+    (which then checks the value), because the caps must be set before torch loads; else native."""
+    for position, token in enumerate(argv):
+        if token == "--":
+            break
+        if token == "--numerics" and position + 1 < len(argv):
+            return argv[position + 1]
+        if token.startswith("--numerics="):
+            return token.split("=", 1)[1]
+    return "native"
+
+
+def cpu_has_avx2() -> bool:
+    """Whether the caps can apply: an x86-64 CPU whose flags list AVX2 and FMA (elsewhere, native)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        return False
+    return {"avx2", "fma"} <= set(flags)
+
+
+# the mode this process runs in: its command line's when it is the script, else native
+NUMERICS = numerics_on_command_line(sys.argv[1:]) if __name__ == "__main__" else "native"
+if NUMERICS == "portable" and cpu_has_avx2():
+    for _name, _value in PORTABLE_NUMERICS.items():
+        os.environ.setdefault(_name, _value)
+
+# SIGHUP (a closed terminal) exists on POSIX systems only; Windows has SIGINT and SIGTERM
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
 if __name__ == "__main__":
     # Importing torch takes seconds. Until the run installs its own handlers (StopRequest), Ctrl-C,
     # SIGTERM and SIGHUP end the process at once, with the shell's status 128 + signal and no
     # traceback: nothing is written before then (--evaluate writes its one file last, atomically).
-    for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for _signum in STOP_SIGNALS:
         signal.signal(_signum, lambda signum, frame: sys.exit(128 + signum))
 
 import numpy as np
@@ -101,6 +147,8 @@ class Args:
     """if toggled, networks and updates run on CUDA (off by default: 64-unit MLPs are faster on the CPU)"""
     torch_threads: int = 1
     """torch intra-op threads; 1 is fastest for these small networks and safe for parallel runs"""
+    numerics: Literal["native", "portable"] = "native"
+    """portable: the same floats on every x86-64 CPU with AVX2, Intel or AMD, for about 1.1-1.2x the time (docs/running.md, Reproducibility); native: each library's fastest kernels for this CPU"""
     track: bool = False
     """if toggled, the run is tracked with Weights and Biases (needs `pip install wandb`)"""
     wandb_project_name: str = "maddpg_ps"
@@ -228,6 +276,9 @@ def validate_args(args: Args) -> None:
         if not ok:
             raise ConfigError(message)
 
+    need(args.numerics == NUMERICS or args.evaluate is not None,
+         f"this run was made with --numerics {args.numerics}: resume it with --numerics {args.numerics}, so that it "
+         f"goes on with the same floats (the mode must be known before torch loads)")
     mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
     if args.env_backend == "fast":
         mpe_utils.check_fast_backend()
@@ -967,6 +1018,46 @@ def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[
     return actions
 
 
+def cpu_identity() -> dict[str, str]:
+    """The CPU's vendor and model as its CPUID instruction reports them, so that a run under an
+    emulator (qemu-user, whose /proc/cpuinfo is the host's) records the emulated CPU; "unknown" off x86-64."""
+    try:
+        import ctypes
+        import mmap
+        # cpuid(leaf, subleaf, uint32 out[4]): push rbx; eax=edi; ecx=esi; r8=rdx; cpuid; store eax..edx; pop rbx; ret
+        code = bytes.fromhex("53" "89f8" "89f1" "4989d0" "0fa2" "418900" "41895804" "41894808" "4189500c" "5b" "c3")
+        memory = mmap.mmap(-1, len(code), prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC)
+        memory.write(code)
+        function = ctypes.CFUNCTYPE(None, ctypes.c_uint32, ctypes.c_uint32, ctypes.c_void_p)(
+            ctypes.addressof(ctypes.c_char.from_buffer(memory)))
+
+        def registers(leaf: int) -> bytes:
+            out = (ctypes.c_uint32 * 4)()
+            function(leaf, 0, ctypes.addressof(out))
+            return bytes(out)  # eax, ebx, ecx, edx
+
+        leaf0 = registers(0)
+        vendor = (leaf0[4:8] + leaf0[12:16] + leaf0[8:12]).decode("ascii", "replace")  # ebx, edx, ecx
+        model = b"".join(registers(leaf) for leaf in (0x80000002, 0x80000003, 0x80000004))
+        return {"vendor": vendor, "model": model.split(b"\0")[0].decode("ascii", "replace").strip()}
+    except Exception:  # not x86-64, or no executable memory: the record says so, the run goes on
+        return {"vendor": "unknown", "model": "unknown"}
+
+
+def numerics_record() -> dict[str, Any]:
+    """What decides a run's floats on a CPU (docs/running.md, "Reproducibility"): the mode, the caps
+    in force, the CPU as its kernels see it, and the libraries' versions."""
+    mkl = re.search(r"Math Kernel Library Version ([0-9.]+)", torch.__config__.show())
+    in_force = {name: os.environ.get(name) for name in PORTABLE_NUMERICS}
+    return {
+        # what is in force, whatever set it: native (no cap: the default, or a CPU without AVX2),
+        # portable (every cap), or custom (some, or other values, set by hand)
+        "mode": "portable" if in_force == PORTABLE_NUMERICS else "native" if not any(in_force.values()) else "custom",
+        "settings": in_force, **cpu_identity(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch": torch.__version__, "numpy": np.__version__, "mkl": mkl.group(1) if mkl else None,
+    }
+
+
 class WriteError(RuntimeError):
     """A file of the run could not be written (a full disk, a folder made read-only): the run stops
     with one line naming the file and the cause."""
@@ -1394,6 +1485,7 @@ class Run:
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
             "final_team_return": float(final.sum()),
             "torch_threads": args.torch_threads, "device": "cuda" if args.cuda else "cpu", "torch_version": torch.__version__,
+            "numerics": numerics_record(),
         }
 
     def fail(self, error: Exception) -> NoReturn:
@@ -1534,9 +1626,6 @@ def quiet_log_thread_errors() -> None:
     threading.excepthook = hook
 
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
 class Interrupted(SystemExit):
     """Raised by a stop signal where stopping at once loses nothing (the final evaluation, once the
     run's files are written); uncaught, it ends the process quietly with status 128 + signal."""
@@ -1559,7 +1648,7 @@ class StopRequest:
             signal.signal(signum, self.request)
 
     def request(self, signum: int, frame: Any) -> None:
-        if signum == signal.SIGHUP:
+        if signum == getattr(signal, "SIGHUP", None):
             keep_writing_without_terminal()
         if self.signals:
             signal.signal(signum, signal.SIG_DFL)

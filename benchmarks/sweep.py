@@ -24,6 +24,7 @@ with the same folder, skipping and resuming (docs/cluster.md); `collect` works o
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import csv
 import ctypes
@@ -176,6 +177,33 @@ def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> d
             matrix.setdefault("ablation_schedule", []).append(
                 Run("ablation_schedule", "maddpg_ps.py", tuple(spread3), tuple(flags), seed, n(3000),
                     f"MADDPG-PS {label}", {"n_agents": 3}))
+    # The remedy on the paper's whole matrix: MADDPG-PS with receivers taking the sender's Adam
+    # moments (--share-optimizer-state, I6's other reading) against MADDPG, each experiment with its
+    # own MADDPG runs of the same code, the two of a seed run side by side (the runs of a seed are
+    # adjacent, so that two jobs run them at the same time). Chasing tries the remedy, the aligned
+    # critics (I8) and both. The paper's budget: 60000 episodes, shared reward, N=3, six seeds.
+    remedy = [*PS_DEFAULT, "--share-optimizer-state"]
+    for agents in (2, 3, 4, 5):
+        pair(f"remedy_spread_n{agents}", ["--env", "simple_spread", "--n-agents", str(agents)], remedy, 10000,
+             {"n_agents": agents})
+    pair("remedy_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
+         [*remedy, "--ps-classes", "adversary"], 5000, {"n_agents": 4})
+    worldcomm = ("--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4")
+    for seed in seeds:
+        runs = matrix.setdefault("remedy_worldcomm", [])
+        runs.append(Run("remedy_worldcomm", "maddpg.py", worldcomm, (), seed, n(3000), "MADDPG", {"n_agents": 6}))
+        for extra, label in ((["--share-optimizer-state"], "MADDPG-PS --share-optimizer-state"),
+                             (["--critic-slots", "aligned"], "MADDPG-PS --critic-slots aligned"),
+                             (["--share-optimizer-state", "--critic-slots", "aligned"], "MADDPG-PS both")):
+            runs.append(Run("remedy_worldcomm", "maddpg_ps.py", worldcomm, (*PS_DEFAULT, "--ps-classes", "agent", *extra),
+                            seed, n(3000), label, {"n_agents": 6}))
+    # at least the paper's six seeds: --seeds, and after them the next ones
+    paper_seeds = (seeds + list(range(max(seeds) + 1, max(seeds) + 7)))[:max(len(seeds), 6)]
+    for seed in paper_seeds:
+        runs = matrix.setdefault("remedy_spread60k_team", [])
+        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(remedy), "MADDPG-PS")):
+            runs.append(Run("remedy_spread60k_team", script, (*spread3, "--reward", "team"), extra, seed,
+                            max(int(60000 * scale), 1), label, {"n_agents": 3}))
     return matrix
 
 
@@ -270,33 +298,55 @@ def status(run: Run) -> str:
     return "resumable" if os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")) else "new"
 
 
-def command_of(run: Run, checkpoint_every: int) -> list[str]:
+def command_of(run: Run, checkpoint_every: int, numerics: str = "portable") -> list[str]:
     checkpoint = os.path.join(run.run_dir, "checkpoint.pt")
     if os.path.exists(checkpoint) and status(run) != "finished":
         return [sys.executable, os.path.join(ROOT, run.script), "--resume", checkpoint,
-                "--total-episodes", str(run.episodes)]
+                "--total-episodes", str(run.episodes), "--numerics", numerics]
     return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, "--seed", str(run.seed),
-            "--total-episodes", str(run.episodes), "--torch-threads", "1", "--checkpoint-every", str(checkpoint_every),
+            "--total-episodes", str(run.episodes), "--numerics", numerics, "--torch-threads", "1",
+            "--checkpoint-every", str(checkpoint_every),
             "--save-model", "--checkpoint-buffer", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,
             "--exp-name", run.run_id]
 
 
-def execute(run: Run, checkpoint_every: int, isolated: bool = False) -> tuple[Run, int, float]:
+def numerics_caps() -> list[str]:
+    """The environment variables of maddpg.py's PORTABLE_NUMERICS, read from its source (importing
+    it would load torch into the driver)."""
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        tree = ast.parse(f.read())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", None) == "PORTABLE_NUMERICS":
+            return list(ast.literal_eval(node.value))
+    raise RuntimeError("maddpg.py defines no PORTABLE_NUMERICS")
+
+
+def run_environment() -> dict[str, str]:
+    """A run's environment: one thread, and no numerics cap inherited from the driver's or a
+    worker's shell, so that the run's --numerics alone decides its floats and every node of a
+    cluster, whatever its CPU, computes the same ones (docs/running.md, "Reproducibility")."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    for name in numerics_caps():
+        env.pop(name, None)
+    return env
+
+
+def execute(run: Run, checkpoint_every: int, isolated: bool = False, numerics: str = "portable") -> tuple[Run, int, float]:
     """One run in a subprocess; its run directory is renamed to the run id (stable across resumes).
     `isolated` (a Ray task): the run is shielded from the worker's signals and dies with it, and
     ray.cancel reaches it once, as SIGINT: it checkpoints, and the cancel is raised again once the
-    run has exited (wait_passing_stop)."""
+    run has exited (wait_passing_stop). `numerics`: the run's --numerics."""
     start = time.time()
     if os.path.isdir(run.run_dir) and not os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
         shutil.rmtree(run.run_dir)  # a run killed before its first checkpoint starts again
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env = run_environment()
     os.makedirs(SWEEP_DIR, exist_ok=True)
     log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
     pid_path = os.path.join(SWEEP_DIR, f"{run.run_id}.pid")
     stop: BaseException | None = None
     with open(log_path, "a") as log:
         options = {"start_new_session": True, "preexec_fn": die_with_parent(os.getpid())} if isolated else {}
-        process = subprocess.Popen(command_of(run, checkpoint_every), stdout=log, stderr=subprocess.STDOUT, env=env,
+        process = subprocess.Popen(command_of(run, checkpoint_every, numerics), stdout=log, stderr=subprocess.STDOUT, env=env,
                                    cwd=ROOT, **options)
         with open(pid_path, "w") as f:
             f.write(str(process.pid))
@@ -359,7 +409,7 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     done, start = 0, time.time()
     # threads, each waiting for one subprocess
     pool = ThreadPoolExecutor(max_workers=args.jobs)
-    futures = [pool.submit(execute, r, args.checkpoint_every) for r in todo]
+    futures = [pool.submit(execute, r, args.checkpoint_every, False, args.numerics) for r in todo]
     try:
         for future in as_completed(futures):
             run, code, seconds = future.result()
@@ -426,7 +476,7 @@ def ray_task(job: dict) -> dict:
     adopt(run, owner=True)  # an earlier attempt's folder, still under the scripts' name
     code, seconds = 0, 0.0
     if status(run) != "finished":  # finished (its result lost with an earlier driver): only its files
-        _, code, seconds = execute(run, job["checkpoint_every"], isolated=True)
+        _, code, seconds = execute(run, job["checkpoint_every"], isolated=True, numerics=job["numerics"])
     if code < 0 or code > 128:  # the scripts exit 0, 1, 2 or 128 + a signal; < 0: killed
         raise RunLost(f"{run.run_id} stopped by a signal (exit {code}) on {node}")
     result = {"code": code, "seconds": seconds, "node": node, "shared": shared}
@@ -533,8 +583,8 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
         while queue and len(refs) < window:
             run = queue.pop(0)
             job = {"run": {f.name: getattr(run, f.name) for f in fields(run)},  # plain data: no class to unpickle
-                   "checkpoint_every": args.checkpoint_every, "sweep_dir": SWEEP_DIR, "token": token,
-                   "node_dir": args.node_dir, "board": board}
+                   "checkpoint_every": args.checkpoint_every, "numerics": args.numerics, "sweep_dir": SWEEP_DIR,
+                   "token": token, "node_dir": args.node_dir, "board": board}
             refs[task.remote(job)] = run
 
     def counts() -> tuple[int, int, int, int]:
@@ -643,6 +693,10 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
                "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
                "policy_evolution_seconds": summary["policy_evolution_seconds"],
                "sharing_seconds": summary.get("sharing_seconds", 0.0)}
+        numerics = summary.get("numerics")  # summaries since portable numerics record them
+        if numerics is not None:
+            row.update({"numerics": numerics["mode"], "cpu": f"{numerics['vendor']} {numerics['model']}",
+                        "cpu_capability": numerics["torch_cpu_capability"]})
         if "policy_evolutions" in summary:  # summaries since issue 13 count them
             row["policy_evolutions"] = summary["policy_evolutions"]
             for class_name, count in summary.get("shares", {}).items():
@@ -720,6 +774,10 @@ def main() -> None:
     parser.add_argument("--node-dir", default=None,
                         help="--backend ray: where a node that does not see the sweep folder keeps its runs "
                              "(default: its temp folder)")
+    parser.add_argument("--numerics", choices=["portable", "native"], default="portable",
+                        help="run: every run's --numerics, local or on Ray (portable, the default: the same floats "
+                             "on every x86-64 CPU with AVX2, for about 1.1-1.2x the time; docs/running.md, "
+                             "Reproducibility)")
     parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
     parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
     args = parser.parse_args()

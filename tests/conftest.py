@@ -9,5 +9,6 @@ SLOW_MODULES = {"test_cli", "test_interruption", "test_learning", "test_classroo
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        slow = item.module.__name__ in SLOW_MODULES or {"tmp_path", "tmp_path_factory"} & set(item.fixturenames)
+        slow = (item.module.__name__ in SLOW_MODULES or {"tmp_path", "tmp_path_factory"} & set(item.fixturenames)
+                or item.get_closest_marker("slow") is not None)
         item.add_marker(pytest.mark.slow if slow else pytest.mark.unit)

@@ -11,7 +11,8 @@ SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 
 
 def test_sweep_runs_skips_and_collects(tmp_path):
-    env = {**ENV, "SWEEP_ROOT": str(tmp_path)}
+    # a cap left in the driver's shell (another mode, a node's own setting) does not reach the runs
+    env = {**ENV, "SWEEP_ROOT": str(tmp_path), "OPENBLAS_CORETYPE": "Sandybridge"}
     # fig4_spread at 1/1000 of its budget: 10 episodes per run, MADDPG and MADDPG-PS, one seed
     tiny = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001", "--checkpoint-every", "4"]
     first = subprocess.run([*SWEEP, "run", *tiny], capture_output=True, text=True, env=env, timeout=300)
@@ -28,6 +29,8 @@ def test_sweep_runs_skips_and_collects(tmp_path):
         runs = list(csv.DictReader(f))
     assert sorted(r["label"] for r in runs) == ["MADDPG", "MADDPG-PS"]
     assert all(r["episodes"] == "10" and float(r["seconds_per_1000_episodes"]) > 0 for r in runs)
+    # every run recorded the sweep's numerics (the default, portable) and the CPU it ran on
+    assert {(r["numerics"], r["cpu_capability"]) for r in runs} == {("portable", "AVX2")} and all(r["cpu"] for r in runs)
     with open(tmp_path / "results" / "curves.csv") as f:
         curves = list(csv.DictReader(f))
     assert len(curves) == 4 and {c["episode"] for c in curves} == {"5", "10"}
@@ -141,3 +144,24 @@ def test_welch_of_constant_samples():
     same = stats.welch([2.0, 2.0, 2.0], [2.0, 2.0])
     assert same["p"] == 1.0 and same["diff"] == 0.0 and same["low"] == same["high"] == 0.0
     assert stats.welch([1.0, 1.0], [3.0, 3.0])["diff"] == 2.0
+
+
+def test_sweep_passes_its_numerics_mode_and_drops_inherited_caps(monkeypatch, tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import sweep
+
+    caps = sweep.numerics_caps()
+    assert caps == ["ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"]
+    for name in caps:
+        monkeypatch.setenv(name, "left-over")
+    env = sweep.run_environment()
+    assert env["OMP_NUM_THREADS"] == "1" and not set(caps) & set(env)  # the run's --numerics alone decides
+    monkeypatch.setattr(sweep, "SWEEP_DIR", str(tmp_path))
+    run = sweep.experiments([1], 0.001)["fig4_spread"][0]
+    for mode in ("portable", "native"):
+        command = sweep.command_of(run, 4, mode)
+        assert command[command.index("--numerics") + 1] == mode
+    (tmp_path / run.run_id).mkdir()
+    (tmp_path / run.run_id / "checkpoint.pt").write_bytes(b"")
+    resume = sweep.command_of(run, 4, "native")  # a resumed run is told its mode too
+    assert "--resume" in resume and resume[resume.index("--numerics") + 1] == "native"

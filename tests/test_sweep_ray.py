@@ -172,8 +172,8 @@ def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatc
     run = sweep.experiments([1], 0.001)["fig4_spread"][0]  # MADDPG, 10 episodes
     job = {"run": {name: getattr(run, name) for name in ("experiment", "script", "env_args", "extra", "seed",
                                                          "episodes", "label", "tags")},
-           "checkpoint_every": 4, "sweep_dir": driver_dir, "token": ".ray-not-here", "node_dir": str(tmp_path / "node"),
-           "board": None}
+           "checkpoint_every": 4, "numerics": "portable", "sweep_dir": driver_dir, "token": ".ray-not-here",
+           "node_dir": str(tmp_path / "node"), "board": None}
     result = sweep.ray_task(job)
     node_runs = sweep.SWEEP_DIR  # the task's folder on its node
     assert node_runs.startswith(str(tmp_path / "node")) and result["shared"] is False and result["code"] == 0
