@@ -399,6 +399,20 @@ def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
         target_param.lerp_(param, tau)
 
 
+def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
+                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
+    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
+    moment before the step and the gradient the step applied (still in .grad); NaN before the
+    network's first step, which has no moment yet."""
+    params = list(network.parameters())
+    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
+    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
+        return step.item(), float("nan")
+    gradient = torch.cat([p.grad.reshape(-1) for p in params])
+    moment = torch.cat([m.reshape(-1) for m in moments_before])
+    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
+
+
 # ---------------------------------------------------------------------------- acting
 # Acting runs every environment step on one observation per agent, where torch's per-call
 # overhead costs about 3x a plain numpy forward pass. So each class's actors are copied to numpy,
@@ -688,6 +702,7 @@ def train(args: Args) -> None:
                 state.global_step += 1
 
                 if buffer.size >= args.learning_starts and state.global_step % args.train_every == 0:
+                    before = progress.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
                     losses = policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, action_parts,
                                               rngs["minibatch"], args, device)  # [L9]-[L15]
@@ -695,7 +710,7 @@ def train(args: Args) -> None:
                     state.policy_evolution_seconds += time.perf_counter() - update_start
                     state.policy_evolutions += 1
                     check_finite(losses, networks, names, state.global_step)
-                    progress.log_losses(losses)
+                    progress.log_losses(losses, before)
 
                 if terminated or any(truncations.values()):
                     break
@@ -1437,11 +1452,46 @@ class Progress:
     def log_due(self) -> bool:
         return self.run.state.global_step - self.last_log_step >= self.run.args.log_every
 
-    def log_losses(self, losses: dict[int, tuple[float, float, float]]) -> None:
-        """Losses per agent and SPS, every --log-every environment steps."""
+    def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
+        """Before a policy evolution that falls on a log step: every agent's actor and critic
+        parameters and Adam first moments (a diagnostic: outside the method, and outside its time)."""
+        if not self.log_due():
+            return None
+        networks, optimizers = self.run.networks, self.run.optimizers
+        return {kind: [([p.detach().clone() for p in network.parameters()],
+                        [optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
+                         for p in network.parameters()])
+                       for network, optimizer in zip(networks[kind], optimizers[kind])]
+                for kind in ("actor", "critic")}
+
+    def log_optimizer(self, updated: list[int], before: dict[str, list[tuple[list[torch.Tensor], list[Any]]]],
+                      staleness: Optional[dict[int, int]] = None) -> None:
+        """Per class, the mean over its updated agents of each network's step size and of the cosine
+        between its Adam first moment before the step and the gradient applied
+        (optimizer/param_step/{kind}/{class}, optimizer/moment_cosine/{kind}/{class})"""
+        run = self.run
+        writer, step = run.writer, run.state.global_step
+        for class_name, indices in run.classes.items():
+            agents = [i for i in indices if i in updated]
+            if not agents:
+                continue
+            for kind in ("actor", "critic"):
+                values = np.array([step_and_moment_cosine(run.networks[kind][i], *before[kind][i]) for i in agents])
+                writer.add_scalar(f"optimizer/param_step/{kind}/{class_name}", values[:, 0].mean(), step)
+                if not np.isnan(values[:, 1]).any():
+                    writer.add_scalar(f"optimizer/moment_cosine/{kind}/{class_name}", values[:, 1].mean(), step)
+            if staleness is not None:
+                writer.add_scalar(f"sharing/staleness/{class_name}", np.mean([staleness[i] for i in agents]), step)
+
+    def log_losses(self, losses: dict[int, tuple[float, float, float]],
+                   before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None) -> None:
+        """Losses per agent, the optimizer diagnostics (given the snapshot `before` the evolution) and
+        SPS, every --log-every environment steps."""
         if not self.log_due():
             return
         writer, step, names = self.run.writer, self.run.state.global_step, self.run.names
+        if before is not None:
+            self.log_optimizer(list(losses), before)
         for i, (qf_loss, pg_loss, q_mean) in losses.items():
             writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, step)
             writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, step)

@@ -589,6 +589,20 @@ def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[t
 
 
 @torch.no_grad()
+def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
+                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
+    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
+    moment before the step and the gradient the step applied (still in .grad); NaN before the
+    network's first step, which has no moment yet."""
+    params = list(network.parameters())
+    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
+    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
+        return step.item(), float("nan")
+    gradient = torch.cat([p.grad.reshape(-1) for p in params])
+    moment = torch.cat([m.reshape(-1) for m in moments_before])
+    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
+
+
 def mean_pairwise_distance(modules: list[nn.Module]) -> float:
     """The mean L2 distance between the flattened parameters of every pair of the modules."""
     flat = torch.stack([torch.cat([p.flatten() for p in module.parameters()]) for module in modules])
@@ -919,6 +933,7 @@ def train(args: Args) -> None:
                                                   state.share_credit.get(class_name, 0), interval)
                            for class_name in state.shares}
                     distances_before = progress.distances(sharing_classes) if progress.log_due() else {}
+                    before = progress.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
                     losses, shared = policy_evolution(buffer, networks, optimizers, obs_slices, action_slices,
                                                       action_parts, rngs["minibatch"], args, device, classes,
@@ -933,7 +948,8 @@ def train(args: Args) -> None:
                         state.shares[class_name] += what["shares"]
                         state.sharing_seconds += what["seconds"]
                     check_finite(losses, networks, names, state.global_step)
-                    progress.log_losses(losses, interval, distances_before)
+                    progress.log_losses(losses, interval, distances_before, before)
+                    state.last_update.update({i: state.policy_evolutions for i in losses})
 
                 if terminated or any(truncations.values()):
                     break
@@ -1367,6 +1383,7 @@ class RunState:
     last_share_step: dict[str, int] = dataclass_field(default_factory=dict)
     share_credit: dict[str, int] = dataclass_field(default_factory=dict)  # steps carried to the next share
     shares: dict[str, int] = dataclass_field(default_factory=dict)  # per class that can share: shares so far
+    last_update: dict[int, int] = dataclass_field(default_factory=dict)  # agent: the policy evolution of its last update
 
     def to_checkpoint(self, n_agents: int) -> dict[str, Any]:
         return {"global_step": self.global_step, "episode": self.episode, "wall_seconds": self.wall_seconds,
@@ -1375,7 +1392,8 @@ class RunState:
                 "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
                 "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64),
                 "sharing_seconds": self.sharing_seconds, "schedule_episodes": self.schedule_episodes,
-                "last_share_step": self.last_share_step, "share_credit": self.share_credit, "shares": self.shares}
+                "last_share_step": self.last_share_step, "share_credit": self.share_credit, "shares": self.shares,
+                "last_update": self.last_update}
 
     @classmethod
     def from_checkpoint(cls, checkpoint: dict[str, Any]) -> "RunState":
@@ -1389,7 +1407,7 @@ class RunState:
                    # a larger --total-episodes on resume does not stretch the schedule
                    schedule_episodes=checkpoint["schedule_episodes"],
                    last_share_step=checkpoint["last_share_step"], share_credit=checkpoint["share_credit"],
-                   shares=checkpoint["shares"])
+                   shares=checkpoint["shares"], last_update=checkpoint.get("last_update", {}))
 
 
 @dataclass
@@ -1708,14 +1726,51 @@ class Progress:
         return {c: {kind: mean_pairwise_distance([networks[kind][k] for k in classes[c]]) for kind in ("actor", "critic")}
                 for c in sharing_classes if len(classes[c]) > 1}
 
+    def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
+        """Before a policy evolution that falls on a log step: every agent's actor and critic
+        parameters and Adam first moments (a diagnostic: outside the method, and outside its time)."""
+        if not self.log_due():
+            return None
+        networks, optimizers = self.run.networks, self.run.optimizers
+        return {kind: [([p.detach().clone() for p in network.parameters()],
+                        [optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
+                         for p in network.parameters()])
+                       for network, optimizer in zip(networks[kind], optimizers[kind])]
+                for kind in ("actor", "critic")}
+
+    def log_optimizer(self, updated: list[int], before: dict[str, list[tuple[list[torch.Tensor], list[Any]]]],
+                      staleness: Optional[dict[int, int]] = None) -> None:
+        """Per class, the mean over its updated agents of each network's step size and of the cosine
+        between its Adam first moment before the step and the gradient applied
+        (optimizer/param_step/{kind}/{class}, optimizer/moment_cosine/{kind}/{class})"""
+        run = self.run
+        writer, step = run.writer, run.state.global_step
+        for class_name, indices in run.classes.items():
+            agents = [i for i in indices if i in updated]
+            if not agents:
+                continue
+            for kind in ("actor", "critic"):
+                values = np.array([step_and_moment_cosine(run.networks[kind][i], *before[kind][i]) for i in agents])
+                writer.add_scalar(f"optimizer/param_step/{kind}/{class_name}", values[:, 0].mean(), step)
+                if not np.isnan(values[:, 1]).any():
+                    writer.add_scalar(f"optimizer/moment_cosine/{kind}/{class_name}", values[:, 1].mean(), step)
+            if staleness is not None:
+                writer.add_scalar(f"sharing/staleness/{class_name}", np.mean([staleness[i] for i in agents]), step)
+
     def log_losses(self, losses: dict[int, tuple[float, float, float]], interval: int,
-                   distances_before: dict[str, dict[str, float]]) -> None:
+                   distances_before: dict[str, dict[str, float]],
+                   before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None) -> None:
         """Losses per agent, the sharing schedule, the parameter distances around this policy
-        evolution, and SPS, every --log-every environment steps."""
+        evolution, the optimizer diagnostics (given the snapshot `before` it; with the updated
+        agents' staleness: policy evolutions since each one's optimizer last stepped), and SPS, every
+        --log-every environment steps."""
         if not self.log_due():
             return
         run = self.run
         writer, step, names, state = run.writer, run.state.global_step, run.names, run.state
+        if before is not None:
+            self.log_optimizer(list(losses), before, {i: state.policy_evolutions - state.last_update.get(i, 0)
+                                                      for i in losses})
         for i, (qf_loss, pg_loss, q_mean) in losses.items():
             writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, step)
             writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, step)

@@ -204,6 +204,15 @@ def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> d
         for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(remedy), "MADDPG-PS")):
             runs.append(Run("remedy_spread60k_team", script, (*spread3, "--reward", "team"), extra, seed,
                             max(int(60000 * scale), 1), label, {"n_agents": 3}))
+    # Why the optimizer state matters: MADDPG, MADDPG-PS and MADDPG-PS with the remedy, each logging
+    # the optimizer diagnostics (each network's step, the cosine between Adam's first moment and the
+    # gradient it applies, MADDPG-PS's staleness) every 5 policy evolutions; collect with --scalars
+    for seed in seeds[:3]:
+        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS"),
+                                     ("maddpg_ps.py", tuple(remedy), "MADDPG-PS --share-optimizer-state")):
+            matrix.setdefault("mechanism_spread", []).append(
+                Run("mechanism_spread", script, tuple(spread3), (*extra, "--log-every", "500"), seed, n(3000), label,
+                    {"n_agents": 3}))
     return matrix
 
 

@@ -179,7 +179,7 @@ def cmd_make(names: list[str], out: str) -> None:
 
 def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
     """One pytest node id against `directory`'s code, in its own process."""
-    command = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", node]
+    command = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider", node]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
     try:
         result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
