@@ -5,7 +5,7 @@
 speed_ps_2_3_4_5.json (benchmarks/speed.py)   -> benchmarks/results/speed.png
 curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig5_time.png,
                                                  fig6_time.png, fig7_curves.png, time_n.png, ablation.png,
-                                                 gap.png (issue 13)
+                                                 gap.png, mechanism.png (with scalars.csv.gz)
 Figures whose data is not there yet are skipped, with a line saying so.
 """
 
@@ -307,6 +307,63 @@ def plot_gap() -> None:
     print(f"wrote {out}")
 
 
+MECHANISM_LABELS = ("MADDPG", "MADDPG-PS", "MADDPG-PS --share-optimizer-state")
+MECHANISM_TAGS = (("optimizer/param_step/actor/agent", "actor step size (L2)"),
+                  ("optimizer/moment_cosine/actor/agent", "actor: cos(Adam m before the step, gradient)"),
+                  ("optimizer/param_step/critic/agent", "critic step size (L2)"),
+                  ("optimizer/moment_cosine/critic/agent", "critic: cos(Adam m before the step, gradient)"),
+                  ("sharing/staleness/agent", "drawn agent: evolutions since its last step"))
+
+
+def mechanism_series(window: int = 10) -> dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]]:
+    """mechanism_spread's optimizer diagnostics from scalars.csv.gz: per (label, tag), the logged
+    steps and, per seed, the values as a running mean over `window` points."""
+    import gzip
+
+    runs = {r["run_id"]: r for r in read_csv("runs.csv") if r["experiment"] == "mechanism_spread"}
+    path = os.path.join(RESULTS, "scalars.csv.gz")
+    if not runs or not os.path.exists(path):
+        return {}
+    wanted = {tag for tag, _ in MECHANISM_TAGS}
+    points: dict[tuple[str, str, str], list[tuple[int, float]]] = defaultdict(list)
+    with gzip.open(path, "rt") as f:
+        for row in csv.DictReader(f):
+            if row["run_id"] in runs and row["tag"] in wanted:
+                run = runs[row["run_id"]]
+                points[(run["label"], row["tag"], run["seed"])].append((int(row["step"]), float(row["value"])))
+    series: dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]] = {}
+    for (label, tag, _seed), values in sorted(points.items()):
+        steps, ys = (np.array(column) for column in zip(*sorted(values)))
+        smooth = np.convolve(ys, np.ones(window) / window, mode="valid")
+        xs, per_seed = series.setdefault((label, tag), (steps[window - 1:], []))
+        length = min(len(xs), len(smooth), *(len(y) for y in per_seed)) if per_seed else min(len(xs), len(smooth))
+        series[(label, tag)] = (xs[:length], [y[:length] for y in per_seed] + [smooth[:length]])
+    return series
+
+
+def plot_mechanism() -> None:
+    series = mechanism_series()
+    if not series:
+        print("skipped mechanism.png: no mechanism_spread scalars in benchmarks/results")
+        return
+    colors = {"MADDPG": "tab:blue", "MADDPG-PS": "tab:orange", "MADDPG-PS --share-optimizer-state": "tab:green"}
+    fig, axes = plt.subplots(1, len(MECHANISM_TAGS), figsize=(4.2 * len(MECHANISM_TAGS), 3.6))
+    for ax, (tag, title) in zip(axes, MECHANISM_TAGS):
+        for label in MECHANISM_LABELS:
+            if (label, tag) in series:
+                xs, per_seed = series[(label, tag)]
+                mean_band(ax, xs, per_seed, label, colors[label])
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("environment step")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Why the optimizer state matters: simple_spread N=3, the updated agents at each logged policy "
+                 "evolution (running mean of 10 points)", fontsize=10)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, "mechanism.png")
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 if __name__ == "__main__":
     plot_speed()
     plot_curves([("fig4_spread", "agent", "cooperative navigation, N=3"),
@@ -326,3 +383,4 @@ if __name__ == "__main__":
     plot_time_n()
     plot_ablation()
     plot_gap()
+    plot_mechanism()

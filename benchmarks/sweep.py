@@ -40,11 +40,17 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, NoReturn
+
+try:
+    import fcntl  # the runs' locks; not on Windows, where a sweep folder has no guard against a second sweep
+except ImportError:
+    fcntl = None  # type: ignore[assignment]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # SWEEP_ROOT moves both folders (the tests use it)
@@ -273,43 +279,115 @@ def todo_estimate(todo: list[Run]) -> str:
             + (f"; {unmeasured} runs without a measurement" if unmeasured else ""))
 
 
+class SweepError(Exception):
+    """A run that cannot be handled (its folder cannot be renamed, read or written): one line."""
+
+
 def adopt(run: Run, owner: bool = False) -> None:
     """Give a run's folder its stable name. The scripts name it {env}__{exp_name}__{seed}__{time};
-    a sweep killed before renaming it leaves it so, and the next sweep finds it here. `owner`: the
-    caller is the run's only writer (a Ray task: Ray starts an attempt once the last one is gone),
-    so the pid file, which may name a process of another node, is not asked."""
+    a sweep stopped before renaming it leaves it so, and the next sweep finds it here. `owner`: the
+    caller holds the run's lock (execute), so nobody else writes the folder now."""
     if not os.path.isdir(run.run_dir) and (owner or not running(run)):
         found = sorted(glob.glob(os.path.join(SWEEP_DIR, f"*__{run.run_id}__*")))
         if found:
-            os.rename(found[-1], run.run_dir)
+            try:
+                os.rename(found[-1], run.run_dir)
+            except OSError as error:
+                raise SweepError(f"cannot rename {found[-1]} to {run.run_id}: {error.strerror}") from None
+
+
+def lock_path(run: Run) -> str:
+    return os.path.join(SWEEP_DIR, f"{run.run_id}.lock")
+
+
+def take_lock(run: Run) -> int | None:
+    """The run's lock, as an open file descriptor, or None when another process holds it: a sweep
+    running it, or the run it started, which holds the same lock (execute passes the descriptor on),
+    even after its sweep is gone. The kernel drops it with its last holder, so there is no pid to go
+    stale (a zombie, a reused pid). Without flock (Windows, some network file systems) it always succeeds."""
+    os.makedirs(SWEEP_DIR, exist_ok=True)
+    descriptor = os.open(lock_path(run), os.O_RDWR | os.O_CREAT, 0o644)
+    if fcntl is not None:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(descriptor)
+            return None
+        except OSError:  # a file system without flock: no guard
+            pass
+    return descriptor
 
 
 def running(run: Run) -> bool:
-    """Whether a sweep's subprocess is writing this run now (its folder must not be renamed)."""
-    try:
-        with open(os.path.join(SWEEP_DIR, f"{run.run_id}.pid")) as f:
-            os.kill(int(f.read()), 0)
-        return True
-    except (OSError, ValueError):
+    """Whether a process holds the run's lock now (its folder must not be renamed or removed)."""
+    if not os.path.exists(lock_path(run)):
         return False
+    descriptor = take_lock(run)
+    if descriptor is None:
+        return True
+    os.close(descriptor)
+    return False
+
+
+def failure_path(run: Run) -> str:
+    return os.path.join(SWEEP_DIR, f"{run.run_id}.failed")
+
+
+def last_log_line(run: Run) -> str:
+    try:
+        with open(os.path.join(SWEEP_DIR, f"{run.run_id}.log"), errors="replace") as f:
+            lines = [line.strip() for line in f if line.strip()]
+    except OSError:
+        return "(no log)"
+    return lines[-1] if lines else "(an empty log)"
+
+
+def summary_state(run: Run) -> str | None:
+    """finished or failed, as the run's summary.json says; None without one (or a damaged one,
+    which collect reports; a rerun resumes or restarts the run)."""
+    try:
+        with open(os.path.join(run.run_dir, "summary.json")) as f:
+            summary = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if summary.get("status") == "finished" and summary.get("episodes", 0) >= run.episodes:
+        return "finished"
+    return "failed" if summary.get("status") == "failed" else None
 
 
 def status(run: Run) -> str:
+    """finished, running (another process holds it), failed (its last attempt exited with an error,
+    or its summary says failed), resumable (a checkpoint) or new."""
+    if running(run):
+        return "running"
     adopt(run)
-    path = os.path.join(run.run_dir, "summary.json")
-    if os.path.exists(path):
-        with open(path) as f:
-            summary = json.load(f)
-        if summary.get("status") == "finished" and summary["episodes"] >= run.episodes:
-            return "finished"
-        if summary.get("status") == "failed":
-            return "failed"
+    state = summary_state(run)
+    if state is not None:
+        return state
+    if os.path.exists(failure_path(run)):
+        return "failed"
     return "resumable" if os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")) else "new"
+
+
+def status_line(run: Run) -> str:
+    """`list`'s word for a run; a failed one with why."""
+    try:
+        state = status(run)
+    except SweepError as error:
+        return f"failed     {run.run_id}  ({error})"
+    if state == "failed":
+        try:
+            with open(failure_path(run)) as f:
+                why = f.read().strip()
+        except OSError:
+            why = last_log_line(run)
+        return f"failed     {run.run_id}  ({why})"
+    return f"{state:10s} {run.run_id}"
 
 
 def command_of(run: Run, checkpoint_every: int, numerics: str = "portable") -> list[str]:
     checkpoint = os.path.join(run.run_dir, "checkpoint.pt")
-    if os.path.exists(checkpoint) and status(run) != "finished":
+    if os.path.exists(checkpoint) and summary_state(run) != "finished":
         return [sys.executable, os.path.join(ROOT, run.script), "--resume", checkpoint,
                 "--total-episodes", str(run.episodes), "--numerics", numerics]
     return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, "--seed", str(run.seed),
@@ -340,42 +418,73 @@ def run_environment() -> dict[str, str]:
     return env
 
 
-def execute(run: Run, checkpoint_every: int, isolated: bool = False, numerics: str = "portable") -> tuple[Run, int, float]:
-    """One run in a subprocess; its run directory is renamed to the run id (stable across resumes).
-    `isolated` (a Ray task): the run is shielded from the worker's signals and dies with it, and
-    ray.cancel reaches it once, as SIGINT: it checkpoints, and the cancel is raised again once the
-    run has exited (wait_passing_stop). `numerics`: the run's --numerics."""
+STOP_STATUSES = {128 + 1, 128 + 2, 128 + 15}  # a run stopped by SIGHUP, SIGINT or SIGTERM checkpoints: not a failure
+LIVE: dict[str, subprocess.Popen] = {}  # the local backend's running runs, which its stop signals
+LIVE_LOCK = threading.Lock()  # no run starts while the stop signals the others
+STOPPING = threading.Event()
+
+
+def execute(run: Run, checkpoint_every: int, isolated: bool = False,
+            numerics: str = "portable") -> tuple[Run, int | None, float]:
+    """One run in a subprocess, under the run's lock; its run directory is renamed to the run id
+    (stable across resumes). Returns the run, its exit status (None: not started, because another
+    process holds the run's lock or the sweep is stopping) and its seconds. The run is a session of
+    its own: a terminal's Ctrl-C reaches the driver only, which passes it on once (a second signal
+    would kill the run before its checkpoint). If the driver, or the Ray worker (`isolated`), dies,
+    the run dies too (die_with_parent), so that no orphan goes on writing its folder beside the run
+    that the same command starts again from its last checkpoint; ray.cancel reaches a Ray task's run
+    once, as SIGINT (wait_passing_stop). A run that exits with an error leaves `<run id>.failed` with
+    its status and its log's last line."""
     start = time.time()
-    if os.path.isdir(run.run_dir) and not os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
-        shutil.rmtree(run.run_dir)  # a run killed before its first checkpoint starts again
-    env = run_environment()
-    os.makedirs(SWEEP_DIR, exist_ok=True)
-    log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
-    pid_path = os.path.join(SWEEP_DIR, f"{run.run_id}.pid")
+    descriptor = take_lock(run)
+    if descriptor is None:
+        return run, None, 0.0
     stop: BaseException | None = None
-    with open(log_path, "a") as log:
-        options = {"start_new_session": True, "preexec_fn": die_with_parent(os.getpid())} if isolated else {}
-        process = subprocess.Popen(command_of(run, checkpoint_every, numerics), stdout=log, stderr=subprocess.STDOUT, env=env,
-                                   cwd=ROOT, **options)
-        with open(pid_path, "w") as f:
-            f.write(str(process.pid))
-        if isolated:
-            code, stop = wait_passing_stop(process)
-        else:
-            code = process.wait()
-    os.remove(pid_path)
-    adopt(run)
+    try:
+        adopt(run, owner=True)
+        if os.path.isdir(run.run_dir) and not os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
+            shutil.rmtree(run.run_dir)  # a run killed before its first checkpoint starts again
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(failure_path(run))
+        log_path = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
+        pid_path = os.path.join(SWEEP_DIR, f"{run.run_id}.pid")  # for a person (and the tests) to signal it
+        with open(log_path, "a") as log:
+            with LIVE_LOCK:
+                if STOPPING.is_set():
+                    return run, None, 0.0
+                process = subprocess.Popen(
+                    command_of(run, checkpoint_every, numerics), stdout=log, stderr=subprocess.STDOUT,
+                    env=run_environment(), cwd=ROOT, start_new_session=True, pass_fds=(descriptor,),
+                    preexec_fn=die_with_parent(os.getpid()))
+                LIVE[run.run_id] = process
+            with open(pid_path, "w") as f:
+                f.write(str(process.pid))
+            try:
+                code, stop = wait_passing_stop(process) if isolated else (process.wait(), None)
+            finally:
+                LIVE.pop(run.run_id, None)
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(pid_path)
+        adopt(run, owner=True)
+        if code != 0 and code not in STOP_STATUSES:
+            cause = f"exit {code}" if code > 0 else f"killed by {signal.Signals(-code).name}"
+            with open(failure_path(run), "w") as f:
+                f.write(f"{cause}: {last_log_line(run)}\n")
+    finally:
+        os.close(descriptor)
     if stop is not None:
         raise stop
     return run, code, time.time() - start
 
 
 def die_with_parent(parent: int) -> Callable[[], None]:
-    """The preexec_fn of a run under a Ray worker. Ray's worker blocks SIGINT, and a child inherits
-    the mask: unblocked, or the run's Ctrl-C handling (its checkpoint on stop) would never run.
-    On Linux the run also gets SIGKILL when the worker dies (a killed worker, a lost node's
-    raylet), so that no orphan writes the run's folder beside the retry that resumes it; its
-    checkpoints are written whole (temporary name, then rename), so the last one stays good."""
+    """The preexec_fn of a run. Ray's worker blocks SIGINT, and a child inherits the mask: unblocked,
+    or the run's Ctrl-C handling (its checkpoint on stop) would never run. On Linux the run also
+    gets SIGKILL when its parent dies (a killed sweep driver or Ray worker, a lost node's raylet),
+    so that no orphan writes the run's folder beside the run that resumes it; its checkpoints are
+    written whole, so the last one stays good. (Not SIGINT, which would let it checkpoint: the
+    kernel sends the signal again each time the orphan passes to another of the dying driver's
+    threads, and the run's second signal kills it at once.)"""
     libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None  # loaded before the fork
 
     def preexec() -> None:
@@ -411,28 +520,80 @@ def wait_passing_stop(process: subprocess.Popen) -> tuple[int, BaseException | N
             stop = stop or error
 
 def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
-    todo = [r for r in selected if status(r) != "finished"]
+    """The local backend: `--jobs` runs at a time. Ctrl-C, SIGTERM or SIGHUP to the driver (from a
+    terminal, `kill`, `timeout`, a process manager) stop the sweep: each running run gets one SIGINT,
+    checkpoints and stops, no other starts, and the driver exits with 128 + the signal's number once
+    they have; the same command continues them. A second signal kills the runs at once. Exit status
+    1 when a run failed or another process holds one (a second sweep on the same folder)."""
+    states = {run.run_id: status_or_failed(run) for run in selected}
+    todo = [r for r in selected if states[r.run_id] != "finished"]
     print(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, {args.jobs} at a time",
           flush=True)
     print(todo_estimate(todo), flush=True)
-    done, start = 0, time.time()
-    # threads, each waiting for one subprocess
-    pool = ThreadPoolExecutor(max_workers=args.jobs)
+    signals: list[int] = []
+
+    def on_signal(signum: int, frame: Any) -> None:
+        signals.append(signum)
+        raise KeyboardInterrupt
+
+    for signum in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", signal.SIGTERM)):
+        signal.signal(signum, on_signal)
+    ended, failed, elsewhere, start = 0, [], [], time.time()
+    pool = ThreadPoolExecutor(max_workers=args.jobs)  # threads, each waiting for one subprocess
     futures = [pool.submit(execute, r, args.checkpoint_every, False, args.numerics) for r in todo]
     try:
         for future in as_completed(futures):
-            run, code, seconds = future.result()
-            done += 1
-            elapsed = time.time() - start
-            left = elapsed / done * (len(todo) - done)
-            print(f"[{done}/{len(todo)}] {run.run_id}: {status(run)} (exit {code}) in {seconds / 60:.1f} min; "
+            ended += 1
+            left = (time.time() - start) / ended * (len(todo) - ended)
+            try:
+                run, code, seconds = future.result()
+            except SweepError as error:
+                failed.append(str(error))
+                print(f"[{ended}/{len(todo)}] failed: {error}", flush=True)
+                continue
+            if code is None:
+                elsewhere.append(run.run_id)
+                print(f"[{ended}/{len(todo)}] {run.run_id}: another process runs it (a second sweep on this folder?); "
+                      "not started again", flush=True)
+                continue
+            state = status_or_failed(run)
+            if state != "finished":
+                failed.append(run.run_id)
+            why = f": {last_log_line(run)}" if state != "finished" else ""
+            print(f"[{ended}/{len(todo)}] {run.run_id}: {state} (exit {code}) in {seconds / 60:.1f} min{why}; "
                   f"about {left / 60:.0f} min left", flush=True)
     except KeyboardInterrupt:
-        # the runs got the same Ctrl-C: each checkpoints and stops; start no other
-        print("stopping: the running runs checkpoint and stop; the same command continues them", flush=True)
-        pool.shutdown(wait=True, cancel_futures=True)
-        sys.exit(130)
+        signum = signals[0] if signals else signal.SIGINT
+        print(f"{signal.Signals(signum).name}: stopping: each running run checkpoints and stops, and no other starts; "
+              "the same command continues them (again: stop them at once)", flush=True)
+        with LIVE_LOCK:
+            STOPPING.set()
+            for process in list(LIVE.values()):
+                with contextlib.suppress(ProcessLookupError):
+                    process.send_signal(signal.SIGINT)
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+        except KeyboardInterrupt:
+            for process in list(LIVE.values()):
+                with contextlib.suppress(ProcessLookupError):
+                    process.kill()
+            pool.shutdown(wait=True)
+        sys.exit(128 + signum)
     pool.shutdown()
+    print(f"{ended - len(failed) - len(elsewhere)} finished, {len(failed)} failed"
+          + (f", {len(elsewhere)} run by another process" if elsewhere else "")
+          + (f" (`list` says why; the same command runs the failed ones again; their logs: {SWEEP_DIR}/<run id>.log)"
+             if failed else ""), flush=True)
+    if failed or elsewhere:
+        sys.exit(1)
+
+
+def status_or_failed(run: Run) -> str:
+    """status(), with a run that cannot be handled (SweepError) counted as failed."""
+    try:
+        return status(run)
+    except SweepError:
+        return "failed"
 
 
 # ------------------------------------------------------------------------------ the Ray backend
@@ -486,6 +647,8 @@ def ray_task(job: dict) -> dict:
     code, seconds = 0, 0.0
     if status(run) != "finished":  # finished (its result lost with an earlier driver): only its files
         _, code, seconds = execute(run, job["checkpoint_every"], isolated=True, numerics=job["numerics"])
+    if code is None:  # another process holds the run's lock (a second sweep): a retry may find it free
+        raise RunLost(f"{run.run_id} is run by another process on {node}")
     if code < 0 or code > 128:  # the scripts exit 0, 1, 2 or 128 + a signal; < 0: killed
         raise RunLost(f"{run.run_id} stopped by a signal (exit {code}) on {node}")
     result = {"code": code, "seconds": seconds, "node": node, "shared": shared}
@@ -547,7 +710,7 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
     # repository must be at the same path on every node), instead of unpickling copies
     import sweep
 
-    todo = [r for r in selected if status(r) != "finished"]
+    todo = [r for r in selected if status_or_failed(r) != "finished"]
     if not todo:  # no cluster to start or join for nothing
         say(f"{len(selected)} runs, {len(selected)} already finished, 0 to run")
         return
@@ -623,7 +786,7 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
             return
         if not result["shared"]:
             write_back(run, result["files"])
-        state = status(run)
+        state = status_or_failed(run)
         (done if state == "finished" else failed).append(run)
         say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: {state} (exit {result['code']}) in "
             f"{result['seconds'] / 60:.1f} min on {result['node']}; {progress()}")
@@ -658,8 +821,10 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
             left = len(todo) - len(done) - len(failed)
             say(f"stopped: {len(done)} finished, {len(failed)} failed; {left} to continue with the same command")
             sys.exit(130)
-        say(f"{len(done)} finished, {len(failed)} failed" + (" (the same command runs the failed ones again; their "
-            f"logs: {SWEEP_DIR}/<run id>.log)" if failed else ""))
+        say(f"{len(done)} finished, {len(failed)} failed" + (" (`list` says why; the same command runs the failed ones "
+            f"again; their logs: {SWEEP_DIR}/<run id>.log)" if failed else ""))
+        if failed:
+            sys.exit(1)
     finally:
         with contextlib.suppress(OSError):
             os.remove(os.path.join(SWEEP_DIR, token))
@@ -675,26 +840,61 @@ def fail(message: str) -> NoReturn:
 RETURNS_INDEX_COLUMNS = ("episode", "env_step", "elapsed_seconds")
 
 
-def read_returns(run_dir: str) -> tuple[list[str], list[list[float]], list[float] | None]:
+def read_returns(run_dir: str, episodes: int) -> tuple[list[str], list[list[float]], list[float] | None]:
     """The agents' names, every episode's returns, and the training seconds at each episode's end
-    (None for a returns.csv written before the scripts recorded them)."""
-    with open(os.path.join(run_dir, "returns.csv")) as f:
-        rows = list(csv.reader(f))
+    (None for a returns.csv written before the scripts recorded them). SweepError when the file is
+    missing, empty, cut (a short row, or fewer rows than the summary's `episodes`) or not numbers."""
+    try:
+        with open(os.path.join(run_dir, "returns.csv"), newline="") as f:
+            text = f.read()
+    except OSError as error:
+        raise SweepError(f"returns.csv cannot be read: {error.strerror}") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows:
+        raise SweepError("returns.csv is empty")
     first = sum(1 for name in rows[0] if name in RETURNS_INDEX_COLUMNS)
-    elapsed = [float(row[2]) for row in rows[1:]] if "elapsed_seconds" in rows[0] else None
-    return rows[0][first:], [[float(x) for x in row[first:]] for row in rows[1:]], elapsed
+    if not text.endswith("\n") or any(len(row) != len(rows[0]) for row in rows[1:]):
+        raise SweepError("returns.csv has a row cut short (the file was truncated)")
+    if len(rows) - 1 != episodes:
+        raise SweepError(f"returns.csv holds {len(rows) - 1} episodes where summary.json says {episodes}")
+    try:
+        elapsed = [float(row[2]) for row in rows[1:]] if "elapsed_seconds" in rows[0] else None
+        returns = [[float(x) for x in row[first:]] for row in rows[1:]]
+    except ValueError:
+        raise SweepError("returns.csv holds something that is not a number") from None
+    return rows[0][first:], returns, elapsed
 
 
-def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
+def read_summary(run: Run) -> dict:
+    try:
+        with open(os.path.join(run.run_dir, "summary.json")) as f:
+            return json.load(f)
+    except OSError as error:
+        raise SweepError(f"summary.json cannot be read: {error.strerror}") from None
+    except ValueError:
+        raise SweepError("summary.json is not valid JSON (truncated or empty?)") from None
+
+
+def read_scalars(run: Run) -> list[dict]:
+    """Every TensorBoard scalar of the run, once: a resumed run writes a new event file that repeats
+    the points after its checkpoint's step, so for each (tag, step) the newest file's value is kept."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    os.makedirs(RESULTS_DIR, exist_ok=True)
-    run_rows, curve_rows, scalar_rows = [], [], []
-    for run in selected:
-        if status(run) != "finished":
-            continue
-        with open(os.path.join(run.run_dir, "summary.json")) as f:
-            summary = json.load(f)
+    points: dict[tuple[str, int], float] = {}
+    for events in sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*"))):  # by their start time
+        accumulator = EventAccumulator(events, size_guidance={"scalars": 0})
+        accumulator.Reload()
+        for tag in accumulator.Tags()["scalars"]:
+            for event in accumulator.Scalars(tag):
+                points[(tag, event.step)] = event.value
+    return [{"run_id": run.run_id, "tag": tag, "step": step, "value": value}
+            for (tag, step), value in sorted(points.items())]
+
+
+def collect_run(run: Run, block: int, scalars: bool) -> tuple[dict, list[dict], list[dict]]:
+    """One finished run's row of runs.csv, its points of curves.csv and (with `scalars`) its scalars."""
+    summary = read_summary(run)
+    try:
         classes = summary["agent_classes"]
         base = {"experiment": run.experiment, "label": run.label, "script": run.script, "run_id": run.run_id,
                 "env": summary["args"]["env"], "n_agents": sum(len(v) for v in classes.values()), "seed": run.seed}
@@ -706,33 +906,82 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
         if numerics is not None:
             row.update({"numerics": numerics["mode"], "cpu": f"{numerics['vendor']} {numerics['model']}",
                         "cpu_capability": numerics["torch_cpu_capability"]})
-        if "policy_evolutions" in summary:  # summaries since issue 13 count them
+        if "policy_evolutions" in summary:  # summaries since the gap study count them
             row["policy_evolutions"] = summary["policy_evolutions"]
             for class_name, count in summary.get("shares", {}).items():
                 row[f"shares_{class_name}"] = count
         for class_name, value in summary["final_return_per_class"].items():
             row[f"final_return_{class_name}"] = value
-        for class_name, value in summary.get("evaluation", {}).get("return_per_class", {}).items():
-            row[f"eval_return_{class_name}"] = value
-        for key, value in summary.get("evaluation", {}).get("task_metrics", {}).items():
-            row[f"eval_{key}"] = value
+    except (KeyError, TypeError) as error:
+        raise SweepError(f"summary.json lacks {error}") from None
+    for class_name, value in summary.get("evaluation", {}).get("return_per_class", {}).items():
+        row[f"eval_return_{class_name}"] = value
+    for key, value in summary.get("evaluation", {}).get("task_metrics", {}).items():
+        row[f"eval_{key}"] = value
+    _, returns, elapsed = read_returns(run.run_dir, summary["episodes"])
+    curve_rows = []
+    for start in range(0, len(returns), block):
+        points = returns[start:start + block]
+        for class_name, indices in classes.items():
+            value = sum(sum(r[i] for i in indices) / len(indices) for r in points) / len(points)
+            point = {**base, "class": class_name, "episode": start + len(points), "return": value}
+            if elapsed is not None:  # training seconds at the block's last episode
+                point["elapsed_seconds"] = elapsed[start + len(points) - 1]
+            curve_rows.append(point)
+    return row, curve_rows, read_scalars(run) if scalars else []
+
+
+def budgets_line(selected: list[Run]) -> str:
+    """The run folders of the selected experiments whose budget or seed the selection does not
+    name (another --scale or --seeds), by budget: what a collect that found nothing can point to."""
+    wanted = {run.run_id for run in selected}
+    other: dict[str, int] = {}
+    for name in dict.fromkeys(run.experiment for run in selected):
+        for folder in glob.glob(os.path.join(SWEEP_DIR, f"{name}_*")):
+            run_id = os.path.basename(folder)
+            if os.path.isdir(folder) and run_id not in wanted and "_ep" in run_id:
+                budget = run_id.rsplit("_ep", 1)[1].split("_")[0]
+                other[budget] = other.get(budget, 0) + 1
+    if not other:
+        return ""
+    return ("; other run folders of these experiments: " + ", ".join(f"{count} of {budget} episodes"
+            for budget, count in sorted(other.items(), key=lambda item: int(item[0]) if item[0].isdigit() else 0))
+            + " (give the --scale and --seeds they were run with)")
+
+
+def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
+    """Tidy CSVs of every finished run of the selection. It says what it found; a damaged run (a
+    truncated summary.json or returns.csv, say) is one line, the others are collected, and the exit
+    status is 1, as it is when nothing was collected."""
+    os.makedirs(RESULTS_DIR, exist_ok=True)
+    run_rows, curve_rows, scalar_rows, damaged, unfinished, folders = [], [], [], [], 0, 0
+    for run in selected:
+        try:
+            state = status(run)
+        except SweepError as error:
+            damaged.append(f"{run.run_id}: {error}")
+            continue
+        folders += os.path.isdir(run.run_dir)
+        if state != "finished":
+            unfinished += os.path.isdir(run.run_dir)
+            if os.path.exists(os.path.join(run.run_dir, "summary.json")):  # a summary that status could not read
+                try:
+                    read_summary(run)
+                except SweepError as error:
+                    damaged.append(f"{run.run_id}: {error}")
+            continue
+        try:
+            row, curves, scalars = collect_run(run, args.block, args.scalars)
+        except SweepError as error:
+            damaged.append(f"{run.run_id}: {error}")
+            continue
         run_rows.append(row)
-        names, returns, elapsed = read_returns(run.run_dir)
-        for start in range(0, len(returns), args.block):
-            block = returns[start:start + args.block]
-            for class_name, indices in classes.items():
-                value = sum(sum(r[i] for i in indices) / len(indices) for r in block) / len(block)
-                point = {**base, "class": class_name, "episode": start + len(block), "return": value}
-                if elapsed is not None:  # training seconds at the block's last episode
-                    point["elapsed_seconds"] = elapsed[start + len(block) - 1]
-                curve_rows.append(point)
-        if args.scalars:
-            for events in sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*"))):
-                accumulator = EventAccumulator(events, size_guidance={"scalars": 0})
-                accumulator.Reload()
-                for tag in accumulator.Tags()["scalars"]:
-                    for event in accumulator.Scalars(tag):
-                        scalar_rows.append({"run_id": run.run_id, "tag": tag, "step": event.step, "value": event.value})
+        curve_rows.extend(curves)
+        scalar_rows.extend(scalars)
+    for line in damaged:
+        print(f"damaged: {line}", file=sys.stderr)
+    print(f"found {folders} of the {len(selected)} selected runs' folders in {SWEEP_DIR}: {len(run_rows)} finished and "
+          f"collected, {unfinished} not finished, {len(damaged)} damaged" + budgets_line(selected), flush=True)
     # the earlier rows that the runs collected now replace: theirs, and any other run of the same
     # (experiment, label, seed), e.g. a --scale smoke run of the same experiment
     collected_keys = {(r["experiment"], r["label"], str(r["seed"])) for r in run_rows}
@@ -758,6 +1007,8 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
             writer.writeheader()
             writer.writerows(rows)
         print(f"wrote {os.path.join(RESULTS_DIR, name)}: {len(rows)} rows")
+    if damaged or not run_rows:
+        sys.exit(1)
 
 
 def main() -> None:
@@ -810,9 +1061,9 @@ def main() -> None:
         parser.error(f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else ""))
     selected = [run for name in names for run in matrix[name]]
     if args.action == "list":
-        statuses = [status(run) for run in selected]
-        for run, state in zip(selected, statuses):
-            print(f"{state:10s} {run.run_id}")
+        lines = [status_line(run) for run in selected]
+        statuses = [line.split()[0] for line in lines]
+        print("\n".join(lines))
         print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses) if state != "finished"])))
     elif args.action == "run" and args.backend == "ray":
         cmd_run_ray(args, selected)
@@ -823,4 +1074,8 @@ def main() -> None:
         cmd_collect(args, selected)
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except BrokenPipeError:  # `sweep.py list | head`: the reader has gone, which is no error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
