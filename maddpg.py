@@ -210,8 +210,10 @@ RESUME_OVERRIDABLE = {
     "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
     "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
 }
-# Flags that make no sense with --evaluate.
-TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track"}
+# Flags that make no sense with --evaluate: the run's bookkeeping and the algorithm's training settings
+TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track", "total_episodes",
+                 "learning_rate", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "train_every",
+                 "grad_clip", "logit_reg"}
 
 
 def counts_of(args: Args) -> dict[str, Optional[int]]:
@@ -232,6 +234,11 @@ def validate_args(args: Args) -> None:
         mpe_utils.check_fast_backend()
     if args.reward == "team":
         mpe_utils.check_team_reward(args.env)
+    need(args.output_dir != "", "--output-dir must name a folder (default: runs)")
+    try:
+        args.output_dir.encode("utf-8")
+    except UnicodeEncodeError:
+        need(False, f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
     problem = exp_name_problem(args.exp_name)
     need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
     need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
@@ -471,9 +478,13 @@ class ReplayBuffer:
 
     FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
 
+    @staticmethod
+    def widths(obs_dims: list[int], action_dims: list[int]) -> tuple[int, ...]:
+        return sum(obs_dims), sum(action_dims), len(obs_dims), sum(obs_dims), 1
+
     def __init__(self, capacity: int, obs_dims: list[int], action_dims: list[int]):
         self.capacity = capacity
-        widths = (sum(obs_dims), sum(action_dims), len(obs_dims), sum(obs_dims), 1)
+        widths = self.widths(obs_dims, action_dims)
         self.columns = dict(zip(self.FIELDS, slices_of(list(widths))))
         self.rows = np.zeros((capacity, sum(widths)), dtype=np.float32)
         for name, columns in self.columns.items():
@@ -665,6 +676,7 @@ def train(args: Args) -> None:
         evaluate_checkpoint(args, checkpoint, networks, specs, id_features)
         return
 
+    check_buffer_fits(args.buffer_size, obs_dims, action_dims)
     buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
     # DEVIATION D4: numpy generators instead of TF's and Python's `random`; the same draws in law
     # (uniform noise for the Gumbel samples; minibatch indices uniform with replacement)
@@ -678,6 +690,7 @@ def train(args: Args) -> None:
     class_layouts = class_layouts_of(specs, classes)
     acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
+    del checkpoint  # restored: its copy of the buffer (up to 0.5 GB) is not held for the rest of the run
     state = run.state
     progress = Progress(run)
     try:
@@ -921,6 +934,49 @@ def payload_digest(payload: Any) -> str:
 TEMPORARY_NAME = re.compile(r"\.tmp(\d+)$")  # atomic_write_bytes: NAME.tmpPID
 
 
+def lock_run_dir(run_dir: str) -> Any:
+    """An exclusive lock on the run directory for this process's life: run.lock, holding the pid. A
+    second process on the run (a --resume while it runs, two --resume of one checkpoint) is refused
+    in one line. The kernel drops the lock when the process ends, however it ends. None on Windows
+    (no fcntl), where nothing guards a run directory."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    path = os.path.join(run_dir, "run.lock")
+    try:
+        lock = open(path, "a+")
+    except OSError as error:
+        fail(f"cannot write into the run directory {run_dir!r}: {error.strerror}")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        holder = lock.read().strip() or "?"
+        lock.close()
+        fail(f"{run_dir!r} is being run by another process (pid {holder}, which holds its run.lock): wait for it to "
+             f"end, or stop it (Ctrl-C or SIGTERM checkpoint it) and then resume")
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"{os.getpid()}\n")
+    lock.flush()
+    return lock
+
+
+def check_buffer_fits(capacity: int, obs_dims: list[int], action_dims: list[int]) -> None:
+    """A buffer larger than the machine's memory is one line with the --buffer-size that fits, not
+    numpy's allocation error. (A buffer only fills as the run goes, so one below the memory starts.)"""
+    row_bytes = 4 * sum(ReplayBuffer.widths(obs_dims, action_dims))
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: numpy's own error, then
+        return
+    if capacity * row_bytes > memory:
+        fits = int(memory * 0.8) // row_bytes
+        fail(f"--buffer-size {capacity} needs {capacity * row_bytes / 2**30:.1f} GiB ({row_bytes} bytes per transition), "
+             f"more than this machine's {memory / 2**30:.1f} GiB of memory; --buffer-size {fits} fits in 80% of it")
+
+
 def remove_stale_temporaries(run_dir: str) -> None:
     """Remove the temporary files that a process killed while writing left in the run directory
     (up to a checkpoint's size each); those of another live process are kept: it may be writing."""
@@ -1101,7 +1157,8 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[s
     signal ends it at once, with nothing written (see the top of the file)."""
     load_networks(networks, None, checkpoint)
     eval_env, frames = evaluation_env(args)
-    print(f"evaluating {args.evaluate} over {args.eval_episodes} episodes", flush=True)
+    print(f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} "
+          f"episodes", flush=True)
     try:
         result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
                           frames, args.reward, id_features)
@@ -1116,7 +1173,8 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[s
     for key, value in result["task_metrics"].items():
         print(f"  {key}: {value:.3f}")
     try:
-        write_json(os.path.join(run_dir, "evaluation.json"), {"checkpoint": args.evaluate, **result})
+        write_json(os.path.join(run_dir, "evaluation.json"),
+                   {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result})
         if frames:
             os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
             gif = os.path.join(run_dir, "videos", "evaluation.gif")
@@ -1139,12 +1197,16 @@ class RunState:
     episode_returns: list[np.ndarray] = dataclass_field(default_factory=list)
     episode_end_steps: list[int] = dataclass_field(default_factory=list)
     episode_elapsed: list[float] = dataclass_field(default_factory=list)  # wall_seconds at each episode's end
+    log_step: int = 0  # the step of the last losses' log (Progress)
+    return_log_step: int = 0  # the step and episode of the last returns' log
+    return_log_episode: int = 0
 
     def to_checkpoint(self, n_agents: int) -> dict[str, Any]:
         return {"global_step": self.global_step, "episode": self.episode, "wall_seconds": self.wall_seconds,
                 "policy_evolution_seconds": self.policy_evolution_seconds, "policy_evolutions": self.policy_evolutions,
                 "episode_returns": torch.tensor(np.array(self.episode_returns).reshape(-1, n_agents)),
                 "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
+                "log_steps": [self.log_step, self.return_log_step, self.return_log_episode],
                 "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64)}
 
     @classmethod
@@ -1154,7 +1216,10 @@ class RunState:
                    policy_evolution_seconds=checkpoint["policy_evolution_seconds"],
                    episode_returns=list(checkpoint["episode_returns"].numpy()),
                    episode_end_steps=checkpoint["episode_end_steps"].tolist(),
-                   episode_elapsed=checkpoint["episode_elapsed"].tolist())
+                   episode_elapsed=checkpoint["episode_elapsed"].tolist(),
+                   # checkpoints before the log steps were kept: the resumed run logs from its step
+                   **dict(zip(("log_step", "return_log_step", "return_log_episode"), checkpoint.get(
+                       "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]]))))
 
 
 @dataclass
@@ -1175,6 +1240,7 @@ class Run:
     state: RunState
     writer: Any = None
     segment_start: float = 0.0  # when the current stretch of training time began
+    lock: Any = None  # run.lock, held while this process runs the directory (lock_run_dir)
 
     def clock(self) -> float:
         """Training seconds so far, the stretch since segment_start included."""
@@ -1266,8 +1332,10 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
              rngs: dict[str, np.random.Generator]) -> Run:
     """The run directory (made only now: the input is valid), or the resumed run's with everything
     its checkpoint holds restored; and its TensorBoard writer."""
+    lock = None
     if args.resume:
         run_dir, run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
+        lock = lock_run_dir(run_dir)  # before anything in it is touched
         remove_stale_temporaries(run_dir)  # of a process killed while writing
         load_networks(networks, optimizers, checkpoint)
         state = RunState.from_checkpoint(checkpoint)
@@ -1285,6 +1353,7 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
             os.makedirs(run_dir)
         except OSError as error:
             fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
+        lock = lock_run_dir(run_dir)
         state = RunState()
     try:
         if not os.access(run_dir, os.W_OK):
@@ -1294,7 +1363,8 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
         if not args.resume:  # nothing half-made: a run that cannot start leaves no directory
             shutil.rmtree(run_dir, ignore_errors=True)
         raise
-    return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state, writer)
+    return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state, writer,
+               lock=lock)
 
 
 def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -1446,11 +1516,12 @@ class Progress:
         self.run = run
         run.segment_start = time.perf_counter()
         self.print_start, self.print_episode = run.segment_start, run.state.episode
-        self.last_log_step, self.last_log_time = run.state.global_step, run.segment_start
-        self.last_return_log_step, self.last_return_log_episode = run.state.global_step, run.state.episode
+        # the steps of the last logs are the run's (RunState, in its checkpoint), so that a resumed run
+        # logs at the steps of an uninterrupted one; SPS counts from this process's start
+        self.sps_step, self.last_log_time = run.state.global_step, run.segment_start
 
     def log_due(self) -> bool:
-        return self.run.state.global_step - self.last_log_step >= self.run.args.log_every
+        return self.run.state.global_step - self.run.state.log_step >= self.run.args.log_every
 
     def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
         """Before a policy evolution that falls on a log step: every agent's actor and critic
@@ -1497,8 +1568,8 @@ class Progress:
             writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, step)
             writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, step)
         now = time.perf_counter()
-        writer.add_scalar("charts/SPS", (step - self.last_log_step) / (now - self.last_log_time), step)
-        self.last_log_step, self.last_log_time = step, now
+        writer.add_scalar("charts/SPS", (step - self.sps_step) / (now - self.last_log_time), step)
+        self.run.state.log_step, self.sps_step, self.last_log_time = step, step, now
 
     def end_episode(self, episode_return: np.ndarray) -> None:
         """The episode's return into the run's lists, the mean returns to TensorBoard every
@@ -1508,16 +1579,16 @@ class Progress:
         state.episode_returns.append(episode_return)
         state.episode_end_steps.append(state.global_step)
         state.episode_elapsed.append(run.clock())
-        if state.global_step - self.last_return_log_step >= args.log_every:
+        if state.global_step - state.return_log_step >= args.log_every:
             # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
-            recent = np.array(state.episode_returns[-(state.episode - self.last_return_log_episode):])
+            recent = np.array(state.episode_returns[-(state.episode - state.return_log_episode):])
             run.writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), state.global_step)
             for i, name in enumerate(run.names):
                 run.writer.add_scalar(f"charts/episodic_return/{name}", recent[:, i].mean(), state.global_step)
             for class_name, indices in run.classes.items():
                 run.writer.add_scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean(),
                                       state.global_step)
-            self.last_return_log_step, self.last_return_log_episode = state.global_step, state.episode
+            state.return_log_step, state.return_log_episode = state.global_step, state.episode
         if state.episode % args.print_every == 0 or state.episode == args.total_episodes:
             now = time.perf_counter()
             per_1000 = (now - self.print_start) / max(state.episode - self.print_episode, 1) * 1000
@@ -1541,7 +1612,9 @@ def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id
     status = "failed" if log_error else "finished" if state.episode >= args.total_episodes else "interrupted"
     summary_path, path = os.path.join(run.run_dir, "summary.json"), None
     try:
-        if status != "finished" or args.save_model or args.checkpoint_every:
+        # a finished run rewrites a checkpoint it has (an interruption's, say), so that none is older than its summary
+        if (status != "finished" or args.save_model or args.checkpoint_every
+                or os.path.exists(os.path.join(run.run_dir, "checkpoint.pt"))):
             path = run.save()
             print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
                   flush=True)

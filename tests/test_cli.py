@@ -123,6 +123,8 @@ BAD_INPUT = [
     (["--resume", "missing.pt"], "checkpoint 'missing.pt' does not exist"),
     (["--resume", "a.pt", "--evaluate", "b.pt"], "--resume and --evaluate exclude each other"),
     (["--evaluate", "x.pt", "--save-model"], "--save-model does not apply to --evaluate"),
+    (["--evaluate", "x.pt", "--learning-rate", "5"], "--learning-rate does not apply to --evaluate"),
+    (["--evaluate", "x.pt", "--gamma", "0.1"], "--gamma does not apply to --evaluate"),
     (["--env", "simple_tag", "--reward", "team"], "--reward team applies to the scenarios the original code made "
                                                    "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag"),
     (["--resume", os.path.join(ROOT, "tests")], "is a directory, not a checkpoint"),
@@ -152,6 +154,17 @@ def test_bad_input_is_one_line_and_leaves_nothing(script, args, message, tmp_pat
     out = tmp_path / "runs"
     assert_one_line_error(run_in_process(script, *args, output_dir=out), message)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("output_dir, message", [
+    ("", "--output-dir must name a folder (default: runs)"),
+    ("runs-\udcff", "--output-dir is not valid UTF-8 ('runs-\\udcff'), which TensorBoard's writer needs"),  # byte 0xff
+])
+def test_bad_output_dir_is_one_line_and_leaves_nothing(script, output_dir, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # '' would be the current folder
+    assert_one_line_error(run_in_process(script, *SHORT, "--output-dir", output_dir), message)
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

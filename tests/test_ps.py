@@ -317,3 +317,18 @@ def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
     # steps since the last share give 5 shares; at 500 one more
     assert summary["policy_evolutions"] == 4
     assert summary["shares"]["agent"] == 1 + 5 + 1
+
+
+def test_resume_takes_flags_that_mean_the_checkpoints_values(tmp_path):
+    """--ps-classes agent on a simple_spread run made with the default (every class), and
+    --share-nets in another order, say what the run has: a resume accepts them."""
+    made = run("maddpg_ps.py", "--env", "simple_spread", *SHORT, "--total-episodes", "10", "--save-model",
+               output_dir=tmp_path)
+    assert made.returncode == 0, made.stderr
+    checkpoint = os.path.join(only_run_dir(tmp_path), "checkpoint.pt")
+    resumed = run("maddpg_ps.py", "--resume", checkpoint, "--total-episodes", "12", "--ps-classes", "agent",
+                  "--share-nets", "target_critic", "critic", "target_actor", "actor")
+    assert resumed.returncode == 0, resumed.stderr
+    refused = run("maddpg_ps.py", "--resume", checkpoint, "--total-episodes", "14", "--share-nets", "actor")
+    assert refused.returncode == 2
+    assert "--share-nets actor differs from the checkpoint's" in refused.stderr
