@@ -29,9 +29,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
 # what a student copy holds: the project without its results, benchmarks and history
 COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pytest.ini", "tests", "classroom")
-# per test: a solution that hangs fails its line and the grader goes on (ASSIGN_TEST_SECONDS sets it)
+# tests of what a copy does not hold (benchmarks/): left out, so that any pytest command works in a copy
+NOT_COPIED_TESTS = ("test_peers.py", "test_speed.py", "test_sweep.py", "test_sweep_ray.py", "test_sweep_faults.py",
+                    "test_numerics.py")
+# per test, and per training run: a solution that hangs fails its line and the grader goes on
+# (grade --test-seconds, --training-seconds; ASSIGN_TEST_SECONDS still sets the first's default)
 TEST_SECONDS = float(os.environ.get("ASSIGN_TEST_SECONDS", "120"))
-LEARNING_SECONDS = 600
+LEARNING_SECONDS = 600.0
 
 
 @dataclass(frozen=True)
@@ -104,8 +108,13 @@ class KitError(ValueError):
 
 
 def functions_of(path: str) -> dict[str, ast.FunctionDef]:
-    with open(path) as f:
-        tree = ast.parse(f.read())
+    try:
+        with open(path) as f:
+            tree = ast.parse(f.read())
+    except SyntaxError as error:  # a student's copy that does not parse: one line, not a traceback
+        raise KitError(f"{path} does not parse: line {error.lineno}: {error.msg}") from None
+    except OSError as error:
+        raise KitError(f"cannot read {path}: {error.strerror}") from None
     return {node.name: node for node in tree.body if isinstance(node, ast.FunctionDef)}
 
 
@@ -144,17 +153,37 @@ def cmd_list() -> None:
         print(f"{exercise.name:30s} {', '.join(where):36s} {exercise.implements:80s} {' '.join(exercise.tests)}")
 
 
+def check_out(out: str) -> None:
+    """--out must be a new or empty folder outside the project (a copy inside it would copy itself)."""
+    real, root = os.path.realpath(out), os.path.realpath(ROOT)
+    if real == root or real.startswith(root + os.sep):
+        raise KitError(f"--out {out!r} is inside the project ({root}); name a folder outside it")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise KitError(f"--out {out!r} is a file; name a new folder")
+    if os.path.isdir(out) and os.listdir(out):
+        raise KitError(f"--out {out!r} exists and is not empty; name a new folder")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as error:
+        raise KitError(f"cannot create --out {out!r}: {error.strerror}") from None
+
+
+def copy_project(into: str, scripts_from: str = ROOT) -> None:
+    """What a copy holds (COPIED, without the tests of what it does not hold); the two scripts from
+    `scripts_from`."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", *NOT_COPIED_TESTS)
+    for item in COPIED:
+        source = os.path.join(scripts_from if item in SCRIPTS else ROOT, item)
+        if os.path.isdir(source):
+            shutil.copytree(source, os.path.join(into, item), ignore=ignore)
+        elif os.path.exists(source):
+            shutil.copy2(source, os.path.join(into, item))
+
+
 def cmd_make(names: list[str], out: str) -> None:
     exercises = check_names(names)
-    if os.path.exists(out) and os.listdir(out):
-        raise KitError(f"--out {out!r} exists and is not empty; name a new folder")
-    os.makedirs(out, exist_ok=True)
-    for item in COPIED:
-        source = os.path.join(ROOT, item)
-        if os.path.isdir(source):
-            shutil.copytree(source, os.path.join(out, item), ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        else:
-            shutil.copy2(source, os.path.join(out, item))
+    check_out(out)
+    copy_project(out)
     for script in SCRIPTS:
         path = os.path.join(out, script)
         with open(path) as f:
@@ -189,41 +218,40 @@ def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
     return result.returncode == 0, last
 
 
-def grading_copy(directory: str, into: str) -> None:
-    """The project's own tests and environment code with the student's two scripts: a student's
-    edits to the tests in their copy do not count."""
-    for item in COPIED:
-        source = os.path.join(directory if item in SCRIPTS else ROOT, item)
-        if os.path.isdir(source):
-            shutil.copytree(source, os.path.join(into, item), ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        elif os.path.exists(source):
-            shutil.copy2(source, os.path.join(into, item))
-
-
-def cmd_grade(directory: str, training: bool) -> int:
+def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
+              training_seconds: float = LEARNING_SECONDS) -> int:
+    if not os.path.isdir(directory):
+        raise KitError(f"{directory!r} does not exist or is not a folder; give the student copy's folder")
     path = os.path.join(directory, "assignment.json")
     if not os.path.isfile(path):
         raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make")
-    with open(path) as f:
-        exercises = check_names(json.load(f)["functions"])
+    try:
+        with open(path) as f:
+            exercises = check_names(json.load(f)["functions"])
+    except (ValueError, KeyError, TypeError):
+        raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
     with tempfile.TemporaryDirectory() as grading:
-        grading_copy(directory, grading)
-        return grade_in(grading, exercises, training)
+        copy_project(grading, scripts_from=directory)  # the project's own tests: edits to the copy's do not count
+        return grade_in(grading, exercises, training, test_seconds, training_seconds)
 
 
-def grade_in(directory: str, exercises: list[Exercise], training: bool) -> int:
+def grade_in(directory: str, exercises: list[Exercise], training: bool, test_seconds: float = TEST_SECONDS,
+             training_seconds: float = LEARNING_SECONDS) -> int:
     rows, all_passed = [], True
     for exercise in exercises:
-        results = [run_pytest(directory, node, TEST_SECONDS) for node in exercise.tests]
+        results = [run_pytest(directory, node, test_seconds) for node in exercise.tests]
         passed = sum(ok for ok, _ in results)
         failures = [f"{node.split('::')[-1]}: {detail}" for node, (ok, detail) in zip(exercise.tests, results) if not ok]
         rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
         all_passed &= passed == len(results)
-    if training:
+    if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
+        rows.append(("training runs", "-", "skipped", ["a function above fails its tests: the training runs would "
+                                                      "only use it"]))
+    elif training:
         scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name)})
         for script in scripts:
             ok, detail = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
-                                    LEARNING_SECONDS)
+                                    training_seconds)
             rows.append((f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
                          [] if ok else [detail]))
             all_passed &= ok
@@ -246,6 +274,12 @@ def main() -> None:
     grade = sub.add_parser("grade", help="grade a student copy")
     grade.add_argument("directory")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
+    grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
+                       help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
+                            "ASSIGN_TEST_SECONDS sets the default)")
+    grade.add_argument("--training-seconds", type=float, default=LEARNING_SECONDS,
+                       help=f"time limit of each training run (default {LEARNING_SECONDS:.0f}); the training runs are "
+                            "skipped when a function fails its tests")
     args = parser.parse_args()
     try:
         if args.action == "list":
@@ -253,7 +287,10 @@ def main() -> None:
         elif args.action == "make":
             cmd_make(args.functions, args.out)
         else:
-            sys.exit(cmd_grade(args.directory, training=not args.skip_training))
+            for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
+                if not value > 0:
+                    raise KitError(f"{flag} must be > 0, got {value}")
+            sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

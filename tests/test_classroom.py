@@ -109,3 +109,56 @@ def test_unknown_function_is_one_line_and_writes_nothing(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: unknown exercise no_such_step; choose among: gumbel_softmax_sample")
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("inside", ["tests/hw", "classroom/hw", "."])
+def test_make_refuses_a_copy_inside_the_project(inside, tmp_path):
+    result = kit("make", "--functions", "critic_target", "--out", os.path.join(ROOT, inside))
+    assert result.returncode == 2 and result.stderr.startswith("error: --out ") and "inside the project" in result.stderr
+    assert "Traceback" not in result.stderr and not os.path.exists(os.path.join(ROOT, "tests", "hw"))
+
+
+def test_make_and_grade_bad_paths_are_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out, message in ((blocker, "is a file"), ("/proc/nope", "cannot create --out '/proc/nope'")):
+        result = kit("make", "--functions", "critic_target", "--out", str(out))
+        assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr, result.stderr
+    result = kit("grade", str(tmp_path / "nothing"))
+    assert result.returncode == 2 and "does not exist" in result.stderr and "Traceback" not in result.stderr
+    result = kit("grade", str(tmp_path), "--test-seconds", "0")
+    assert result.returncode == 2 and "--test-seconds must be > 0" in result.stderr
+
+
+def test_a_copy_that_does_not_parse_is_one_line_for_list_and_grade(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    with open(out / "maddpg.py", "a") as f:
+        f.write("\ndef broken(:\n")
+    for args in (["list"], ["grade", ".", "--skip-training"]):
+        result = subprocess.run([sys.executable, "classroom/assign.py", *args], cwd=out, capture_output=True, text=True,
+                                env=ENV, timeout=600)
+        assert "Traceback" not in result.stderr, result.stderr
+        if args == ["list"]:
+            assert result.returncode == 2 and "maddpg.py does not parse: line" in result.stderr
+        else:  # the grader parses the teacher's scripts; the student's fails its tests
+            assert result.returncode == 1 and "FAIL" in result.stdout
+
+
+def test_the_readme_test_command_works_in_a_copy(tmp_path):
+    """`pytest -k critic_target` in a copy: no collection error (the tests of benchmarks/ are not in
+    it), and the blank fails its test."""
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    assert not (out / "tests" / "test_speed.py").exists() and not (out / "tests" / "test_sweep.py").exists()
+    result = pytest_in(out, ["-k", "critic_target"])
+    assert "error" not in result.stdout.splitlines()[-1], result.stdout[-2000:]
+    assert result.returncode == 1 and "failed" in result.stdout.splitlines()[-1]
+
+
+def test_grading_skips_the_training_runs_when_a_function_fails(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    result = kit("grade", str(out), "--test-seconds", "120", "--training-seconds", "30")
+    assert result.returncode == 1 and "training runs" in result.stdout and "skipped" in result.stdout
+    assert "training run: maddpg.py learns" not in result.stdout
