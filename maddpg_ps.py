@@ -1194,12 +1194,17 @@ def lock_run_dir(run_dir: str) -> Any:
         lock.seek(0)
         holder = lock.read().strip() or "?"
         lock.close()
+        if holder == str(os.getpid()):  # this process, in an earlier run on the directory (a test, a notebook)
+            return None
         fail(f"{run_dir!r} is being run by another process (pid {holder}, which holds its run.lock): wait for it to "
              f"end, or stop it (Ctrl-C or SIGTERM checkpoint it) and then resume")
-    lock.seek(0)
-    lock.truncate()
-    lock.write(f"{os.getpid()}\n")
-    lock.flush()
+    try:  # the pid is for the message above; a full disk costs only that
+        lock.seek(0)
+        lock.truncate()
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+    except OSError:
+        pass
     return lock
 
 

@@ -215,7 +215,9 @@ def full_disk(monkeypatch, root, fails):
 
 def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_last_good_one(tmp_path, monkeypatch):
     writes = []
-    full_disk(monkeypatch, tmp_path, lambda path: writes.append(path) or len(writes) > 1)  # all but the first
+    # every file but the first, and the run's lock (opened before any)
+    full_disk(monkeypatch, tmp_path,
+              lambda path: not path.endswith("run.lock") and (writes.append(path) or len(writes) > 1))
     result = run_in_process("maddpg.py", *SHORT, "--checkpoint-every", "4", "--checkpoint-buffer", output_dir=tmp_path)
     monkeypatch.undo()
     assert result.returncode == 1
@@ -223,7 +225,8 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_last_good_one(t
     run_dir = only_run_dir(tmp_path)
     assert f"cannot write {os.path.join(run_dir, 'checkpoint.pt')!r}: No space left on device" in line
     assert "its last good checkpoint (if any) is kept; returns.csv and summary.json could not be written either" in line
-    assert sorted(os.listdir(run_dir)) == ["checkpoint.pt", *[n for n in os.listdir(run_dir) if n.startswith("events")]]
+    assert sorted(os.listdir(run_dir)) == sorted(["checkpoint.pt", "run.lock",
+                                                  *[n for n in os.listdir(run_dir) if n.startswith("events")]])
     assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == 4
 
 
