@@ -28,7 +28,8 @@ from dataclasses import dataclass
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
 # what a student copy holds: the project without its results, benchmarks and history
-COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pytest.ini", "tests", "classroom")
+COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pytest.ini", "tests", "classroom",
+          "docs/implementation.md")  # the departures (Dn) and choices (In) that the scripts' comments name
 # tests of what a copy does not hold (benchmarks/): left out, so that any pytest command works in a copy
 NOT_COPIED_TESTS = ("test_peers.py", "test_speed.py", "test_sweep.py", "test_sweep_ray.py", "test_sweep_faults.py",
                     "test_numerics.py")
@@ -177,7 +178,97 @@ def copy_project(into: str, scripts_from: str = ROOT) -> None:
         if os.path.isdir(source):
             shutil.copytree(source, os.path.join(into, item), ignore=ignore)
         elif os.path.exists(source):
+            os.makedirs(os.path.dirname(os.path.join(into, item)), exist_ok=True)
             shutil.copy2(source, os.path.join(into, item))
+
+
+def student_source(source: str, exercises: list[Exercise]) -> str:
+    """A script as a student copy holds it: each set function's body raises NotImplementedError,
+    and its twins (which would give the answer away) call the exercise."""
+    for exercise in exercises:
+        defined = functions_of_source(source)
+        if exercise.name not in defined:
+            continue
+        indent = " " * (defined[exercise.name].body[0].col_offset)
+        source = blank_function(source, exercise.name,
+                                f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
+        for twin, body in exercise.twins:
+            if twin in functions_of_source(source):
+                source = blank_function(source, twin, body)
+    return source
+
+
+def without_bodies(source: str, names: set[str]) -> ast.Module:
+    """The module with the bodies of the top-level functions `names` replaced by `pass`."""
+    tree = ast.parse(source)
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name in names:
+            node.body = [ast.Pass()]
+    return tree
+
+
+def change_outside_exercises(student: str, reference: str, exercises: list[Exercise]) -> str | None:
+    """What a student changed in a script besides the bodies of the set functions (None: nothing):
+    an import-time hook, a patched helper, a changed test double would all be found here. Compared
+    with the script as `make` wrote it, from the teacher's copy of the project."""
+    names = {exercise.name for exercise in exercises}
+    try:
+        mine = without_bodies(student, names)
+    except SyntaxError as error:
+        return f"does not parse (line {error.lineno}: {error.msg})"
+    theirs = without_bodies(student_source(reference, exercises), names)
+    if ast.dump(mine) == ast.dump(theirs):
+        return None
+    for ours, given in zip(theirs.body, mine.body):
+        if ast.dump(ours) != ast.dump(given):
+            what = getattr(given, "name", type(given).__name__)
+            return f"changed outside the exercise bodies, at line {given.lineno} ({what})"
+    return "changed outside the exercise bodies (top-level statements added or removed)"
+
+
+def student_readme(exercises: list[Exercise], out: str) -> str:
+    """The copy's README: what to write and where, how to test it, how it is graded."""
+    rows = []
+    for exercise in exercises:
+        where = [f"{script}:{functions_of(os.path.join(out, script))[exercise.name].lineno}"
+                 for script in scripts_defining(exercise.name, out)]
+        rows.append(f"| `{exercise.name}` | {', '.join(where)} | {exercise.implements} |")
+    both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
+    first = exercises[0].name
+    return f"""# Your assignment
+
+Write the body of each function below. Each keeps its signature and its docstring, which gives the
+equation; the body now raises `NotImplementedError`.
+
+| function | where | implements |
+| --- | --- | --- |
+{chr(10).join(rows)}
+
+{"Write " + ", ".join(f"`{n}`" for n in both) + " in both scripts: each script holds its whole algorithm, so that a reader opens one file and sees all of it, and each script's tests and training run use its own copy." if both else ""}
+
+Change nothing but these bodies: grading compares the rest of both scripts with the copy you were
+given, and a change elsewhere fails.
+
+## Testing your work
+
+    pip install -r requirements.txt
+    pytest -k {first}             # the hand-value tests of one function, in both scripts
+    pytest tests/test_units.py    # every step's tests
+
+A failing test names its script in brackets (`[maddpg]`, `[maddpg_ps]`) and shows the assertion.
+
+## Grading
+
+Your teacher runs `python classroom/assign.py grade` on your folder with the project's own tests
+(edits to the tests here do not count): each test in its own process with a time limit (120 s by
+default), then, if every function passes, one short training run per script that must learn
+simple_spread better than random actions (one to two minutes each on a laptop).
+
+## Implementation details
+
+The comments name departures from the original code (D1-D7) and choices where the paper is open
+(I1-I8): they are explained in [docs/implementation.md](docs/implementation.md).
+"""
 
 
 def cmd_make(names: list[str], out: str) -> None:
@@ -187,61 +278,92 @@ def cmd_make(names: list[str], out: str) -> None:
     for script in SCRIPTS:
         path = os.path.join(out, script)
         with open(path) as f:
-            source = f.read()
-        for exercise in exercises:
-            defined = functions_of_source(source)
-            if exercise.name not in defined:
-                continue
-            indent = " " * (defined[exercise.name].body[0].col_offset)
-            source = blank_function(source, exercise.name,
-                                    f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
-            for twin, body in exercise.twins:
-                if twin in functions_of_source(source):
-                    source = blank_function(source, twin, body)
+            source = student_source(f.read(), exercises)
         with open(path, "w") as f:
             f.write(source)
+    with open(os.path.join(out, "README.md"), "w") as f:
+        f.write(student_readme(exercises, out))
     with open(os.path.join(out, "assignment.json"), "w") as f:
         json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
     print(f"wrote a student copy to {out}: {', '.join(e.name for e in exercises)} to write; "
           f"grade it with: python classroom/assign.py grade {out}")
 
 
+VERBOSE = False  # grade --verbose: a failing test's whole pytest output
+
+
 def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
-    """One pytest node id against `directory`'s code, in its own process."""
-    command = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider", node]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    """One pytest node id against `directory`'s code, in its own process: whether it passed, and
+    what failed and why."""
+    command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", node]
+    # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400"}
     try:
         result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return False, f"timed out after {timeout:.0f} s"
-    last = (result.stdout.strip().splitlines() or ["no output"])[-1]
-    return result.returncode == 0, last
+    lines = result.stdout.strip().splitlines() or ["no output"]
+    if result.returncode == 0:
+        return True, lines[-1]
+    if VERBOSE:
+        print(f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}", flush=True)
+    # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
+    # else the first error line, else its last line
+    failed = [line[len("FAILED "):] for line in lines if line.startswith(("FAILED ", "ERROR "))]
+    errors = [line[2:].strip() for line in lines if line.startswith("E ")]
+    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1]
 
 
 def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
-              training_seconds: float = LEARNING_SECONDS) -> int:
+              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None) -> int:
+    """Grade a copy. `functions` (the teacher's --functions) decides what is graded; without it the
+    copy's assignment.json does, which a student can edit: the line before the table says so."""
     if not os.path.isdir(directory):
         raise KitError(f"{directory!r} does not exist or is not a folder; give the student copy's folder")
-    path = os.path.join(directory, "assignment.json")
-    if not os.path.isfile(path):
-        raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make")
-    try:
-        with open(path) as f:
-            exercises = check_names(json.load(f)["functions"])
-    except (ValueError, KeyError, TypeError):
-        raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
+    if functions:
+        exercises = check_names(functions)
+    else:
+        path = os.path.join(directory, "assignment.json")
+        if not os.path.isfile(path):
+            raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
+                           "or name the functions with --functions")
+        try:
+            with open(path) as f:
+                exercises = check_names(json.load(f)["functions"])
+        except (ValueError, KeyError, TypeError):
+            raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
+        print(f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
+              "--functions makes your list decide", flush=True)
+    changes = {}
+    for script in SCRIPTS:
+        try:
+            with open(os.path.join(directory, script)) as f:
+                student = f.read()
+        except OSError as error:
+            changes[script] = f"cannot be read: {error.strerror}"
+            continue
+        with open(os.path.join(ROOT, script)) as f:
+            change = change_outside_exercises(student, f.read(), exercises)
+        if change is not None:
+            changes[script] = change
     with tempfile.TemporaryDirectory() as grading:
         copy_project(grading, scripts_from=directory)  # the project's own tests: edits to the copy's do not count
-        return grade_in(grading, exercises, training, test_seconds, training_seconds)
+        return grade_in(grading, exercises, training, test_seconds, training_seconds, changes)
 
 
 def grade_in(directory: str, exercises: list[Exercise], training: bool, test_seconds: float = TEST_SECONDS,
-             training_seconds: float = LEARNING_SECONDS) -> int:
+             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None) -> int:
     rows, all_passed = [], True
+    for script in SCRIPTS:  # a script changed outside the exercises fails, whatever its tests say
+        change = (changes or {}).get(script)
+        rows.append((f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
+                     [change] if change else []))
+        all_passed &= change is None
     for exercise in exercises:
         results = [run_pytest(directory, node, test_seconds) for node in exercise.tests]
         passed = sum(ok for ok, _ in results)
-        failures = [f"{node.split('::')[-1]}: {detail}" for node, (ok, detail) in zip(exercise.tests, results) if not ok]
+        failures = [detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
+                    for node, (ok, detail) in zip(exercise.tests, results) if not ok]
         rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
         all_passed &= passed == len(results)
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
@@ -274,6 +396,9 @@ def main() -> None:
     grade = sub.add_parser("grade", help="grade a student copy")
     grade.add_argument("directory")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
+    grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
+    grade.add_argument("--functions", nargs="+", default=None,
+                       help="the functions to grade (the teacher's record); without it, the copy's assignment.json")
     grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
                        help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
                             "ASSIGN_TEST_SECONDS sets the default)")
@@ -287,10 +412,13 @@ def main() -> None:
         elif args.action == "make":
             cmd_make(args.functions, args.out)
         else:
+            global VERBOSE
+            VERBOSE = args.verbose
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
-            sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds))
+            sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds,
+                               args.functions))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -162,3 +162,59 @@ def test_grading_skips_the_training_runs_when_a_function_fails(tmp_path):
     result = kit("grade", str(out), "--test-seconds", "120", "--training-seconds", "30")
     assert result.returncode == 1 and "training runs" in result.stdout and "skipped" in result.stdout
     assert "training run: maddpg.py learns" not in result.stdout
+
+
+def test_grading_checks_that_only_the_exercise_bodies_changed(tmp_path):
+    """An import-time hook (`if "pytest" in sys.modules: os._exit(0)` passed every test) and a
+    patched helper are found; a body written as asked is not."""
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    reference = assign.functions_of(os.path.join(ROOT, "maddpg.py"))["critic_target"]
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        lines = f.read().splitlines(keepends=True)
+    body = "".join(lines[reference.body[1].lineno - 1:reference.end_lineno])  # after the docstring
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", body)
+    with open(out / "maddpg.py") as f:
+        source = f.read()
+    assert assign.change_outside_exercises(source, open(os.path.join(ROOT, "maddpg.py")).read(),
+                                           [assign.BY_NAME["critic_target"]]) is None
+    hooked = source.replace("import numpy as np\n", "import numpy as np\nif 'pytest' in sys.modules:\n    os._exit(0)\n", 1)
+    with open(out / "maddpg.py", "w") as f:
+        f.write(hooked)
+    result = kit("grade", str(out), "--functions", "critic_target", "--skip-training")
+    assert result.returncode == 1
+    line = next(line for line in result.stdout.splitlines() if line.startswith("maddpg.py: only the exercises changed"))
+    assert line.split()[-1] == "FAIL" and "changed outside the exercise bodies, at line" in result.stdout
+    assert "maddpg_ps.py: only the exercises changed" in result.stdout and "1/1" in result.stdout
+    patched = source.replace("def soft_update_(", "def soft_update_(*_a, **_k):\n    pass\n\n\ndef _unused(", 1)
+    assert "changed outside the exercise bodies" in assign.change_outside_exercises(
+        patched, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]])
+
+
+def test_the_teachers_functions_decide_what_is_graded(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    (out / "assignment.json").write_text('{"functions": ["critic_loss"]}')  # a student's edit: critic_loss is intact
+    trusted = kit("grade", str(out), "--skip-training")
+    assert "assignment.json lists (critic_loss)" in trusted.stdout and "--functions makes your list decide" in trusted.stdout
+    result = kit("grade", str(out), "--functions", "critic_target", "--skip-training")
+    assert result.returncode == 1
+    row = next(line for line in result.stdout.splitlines() if line.startswith("critic_target "))
+    assert row.split()[-1] == "FAIL"
+    # the failure says which test, for which script, and why
+    assert "test_critic_target_hand_values[maddpg]" in result.stdout and "NotImplementedError" in result.stdout
+    verbose = kit("grade", str(out), "--functions", "critic_target", "--skip-training", "--verbose")
+    assert "---- tests/test_units.py::test_critic_target_hand_values" in verbose.stdout and "Traceback" not in verbose.stderr
+
+
+def test_the_copy_has_a_readme_for_the_student(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "shares_due", "--out", str(out)).returncode == 0
+    readme = (out / "README.md").read_text()
+    for script, name in (("maddpg.py", "critic_target"), ("maddpg_ps.py", "critic_target"), ("maddpg_ps.py", "shares_due")):
+        line = assign.functions_of(str(out / script))[name].lineno
+        assert f"{script}:{line}" in readme
+    assert "in both scripts" in readme and "pytest -k critic_target" in readme and "Change nothing but these bodies" in readme
+    assert (out / "docs" / "implementation.md").exists() and "docs/implementation.md" in readme
+    assert "## Implementation details" in readme  # what the scripts' first comment points to
