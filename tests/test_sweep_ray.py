@@ -19,6 +19,7 @@ from helpers import ENV, ROOT
 SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 # a mark, not importorskip in the test: the reference fixture (the local runs) is then not run for
 # nothing, and Ray is not imported into the test process (it puts its own packages on sys.path)
+pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: never two local Rays at once
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason="Ray is not installed: pip install -r requirements-cluster.txt")
 # fig4_spread at 11/100 of its budget: 1100 episodes per run, past learning_starts (1024 episodes),
