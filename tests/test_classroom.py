@@ -198,14 +198,13 @@ def test_the_teachers_functions_decide_what_is_graded(tmp_path):
     (out / "assignment.json").write_text('{"functions": ["critic_loss"]}')  # a student's edit: critic_loss is intact
     trusted = kit("grade", str(out), "--skip-training")
     assert "assignment.json lists (critic_loss)" in trusted.stdout and "--functions makes your list decide" in trusted.stdout
-    result = kit("grade", str(out), "--functions", "critic_target", "--skip-training")
+    result = kit("grade", str(out), "--functions", "critic_target", "--skip-training", "--verbose")
     assert result.returncode == 1
     row = next(line for line in result.stdout.splitlines() if line.startswith("critic_target "))
     assert row.split()[-1] == "FAIL"
-    # the failure says which test, for which script, and why
-    assert "test_critic_target_hand_values[maddpg]" in result.stdout and "NotImplementedError" in result.stdout
-    verbose = kit("grade", str(out), "--functions", "critic_target", "--skip-training", "--verbose")
-    assert "---- tests/test_units.py::test_critic_target_hand_values" in verbose.stdout and "Traceback" not in verbose.stderr
+    # the failure says which test, for which script, and why; --verbose adds pytest's whole output
+    assert "    tests/test_units.py::test_critic_target_hand_values[maddpg] - NotImplementedError" in result.stdout
+    assert "---- tests/test_units.py::test_critic_target_hand_values" in result.stdout and "Traceback" not in result.stderr
 
 
 def test_the_copy_has_a_readme_for_the_student(tmp_path):
