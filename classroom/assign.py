@@ -32,7 +32,8 @@ COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pyte
           "docs/implementation.md")  # the departures (Dn) and choices (In) that the scripts' comments name
 # tests of what a copy does not hold (benchmarks/): left out, so that any pytest command works in a copy
 NOT_COPIED_TESTS = ("test_peers.py", "test_speed.py", "test_sweep.py", "test_sweep_ray.py", "test_sweep_faults.py",
-                    "test_numerics.py")
+                    "test_numerics.py",
+                    "test_classroom.py")  # the kit's own tests hold answers (a soft update, a near critic_target)
 # per test, and per training run: a solution that hangs fails its line and the grader goes on
 # (grade --test-seconds, --training-seconds; ASSIGN_TEST_SECONDS still sets the first's default)
 TEST_SECONDS = float(os.environ.get("ASSIGN_TEST_SECONDS", "120"))
@@ -66,7 +67,8 @@ EXERCISES = [
               "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits"),
              twins=(("act_numpy", ACT_NUMPY_THROUGH_THE_EXERCISE),)),
     Exercise("critic_target", "MADDPG [L11], Eq. (6): y = r_i + gamma * Q'_i(x', a')",
-             ("tests/test_units.py::test_critic_target_hand_values",)),
+             ("tests/test_units.py::test_critic_target_hand_values",
+              "tests/test_units.py::test_critic_target_other_values_drawn_now")),
     Exercise("critic_loss", "MADDPG [L12], Eq. (5): mean((Q_i(x, a) - y)^2)",
              ("tests/test_units.py::test_critic_loss_is_mean_squared_error_without_half",)),
     Exercise("actor_loss", "MADDPG [L13], Eq. (4): -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + c * mean(logits^2)",
@@ -78,7 +80,7 @@ EXERCISES = [
               "tests/test_units.py::test_fast_clip_equals_the_plain_one"),
              twins=(("clip_grad_norm_per_tensor_fast_", "    return clip_grad_norm_per_tensor_(parameters, max_norm)  # the exercise\n"),)),
     Exercise("soft_update_", "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
-             ("tests/test_units.py::test_soft_update_hand_values",)),
+             ("tests/test_units.py::test_soft_update_hand_values", "tests/test_units.py::test_soft_update_other_tau_drawn_now")),
     Exercise("policy_evolution", "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
              ("tests/test_policy_evolution.py",)),
     Exercise("shares_due", "MADDPG-PS [Alg1 L12]: shares due, the remainder carried (I3, I4)",

@@ -151,6 +151,7 @@ def test_the_readme_test_command_works_in_a_copy(tmp_path):
     out = tmp_path / "student"
     assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
     assert not (out / "tests" / "test_speed.py").exists() and not (out / "tests" / "test_sweep.py").exists()
+    assert not (out / "tests" / "test_classroom.py").exists()  # the kit's tests hold answers
     result = pytest_in(out, ["-k", "critic_target"])
     assert "error" not in result.stdout.splitlines()[-1], result.stdout[-2000:]
     assert result.returncode == 1 and "failed" in result.stdout.splitlines()[-1]
@@ -217,3 +218,19 @@ def test_the_copy_has_a_readme_for_the_student(tmp_path):
     assert "in both scripts" in readme and "pytest -k critic_target" in readme and "Change nothing but these bodies" in readme
     assert (out / "docs" / "implementation.md").exists() and "docs/implementation.md" in readme
     assert "## Implementation details" in readme  # what the scripts' first comment points to
+
+
+def test_answers_hard_coded_to_the_hand_cases_fail(tmp_path):
+    """critic_target with gamma fixed at 0.9 and soft_update_ with tau fixed at 0.01 passed their
+    one hand case; the cases drawn at grading time fail them."""
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "soft_update_", "--out", str(out)).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", "    return rewards + 0.9 * (1.0 - terminated) * next_q\n")
+        put_function(out, script, "soft_update_", "    with torch.no_grad():\n"
+                     "        for t, s in zip(target.parameters(), source.parameters()):\n"
+                     "            t.mul_(0.99).add_(0.01 * s)\n")
+    result = kit("grade", str(out), "--functions", "critic_target", "soft_update_", "--skip-training")
+    rows = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.split()}
+    assert rows["critic_target"][1:] == ["1/2", "FAIL"] and rows["soft_update_"][1:] == ["1/2", "FAIL"], result.stdout
+    assert "other_values_drawn_now" in result.stdout and "other_tau_drawn_now" in result.stdout

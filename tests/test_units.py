@@ -25,6 +25,21 @@ def test_critic_target_hand_values(algo):
     assert torch.allclose(y, torch.tensor([[10.0], [2.0], [2.6]]))
 
 
+def test_critic_target_other_values_drawn_now(algo):
+    """Values drawn afresh at each run (no seed): an answer with gamma, or any value, fixed to the
+    hand case's fails."""
+    rng = np.random.default_rng()
+    for batch in (1, 5, 64):
+        gamma = float(rng.uniform(0.05, 0.99))
+        rewards, next_q = (torch.tensor(rng.normal(0, 5, (batch, 1)), dtype=torch.float32) for _ in range(2))
+        terminated = torch.tensor(rng.integers(0, 2, (batch, 1)), dtype=torch.float32)
+        y = algo.critic_target(rewards, next_q, terminated, gamma)
+        assert y.shape == (batch, 1)
+        for row in range(batch):  # one row at a time, by hand: r, or r + gamma Q' when not terminated
+            want = rewards[row, 0].item() + (0.0 if terminated[row, 0] else gamma * next_q[row, 0].item())
+            assert y[row, 0].item() == pytest.approx(want, rel=1e-5, abs=1e-5), (gamma, row)
+
+
 def test_critic_loss_is_mean_squared_error_without_half(algo):
     q = torch.tensor([[1.0], [3.0]])
     y = torch.tensor([[0.0], [1.0]])
@@ -81,6 +96,17 @@ def test_soft_update_hand_values(algo):
     assert target.weight.item() == pytest.approx(0.99 * 1 + 0.01 * 3)
     assert target.bias.item() == pytest.approx(0.1)
     assert source.weight.item() == 3.0
+
+
+def test_soft_update_other_tau_drawn_now(algo):
+    """tau and the weights drawn afresh at each run: an answer with tau fixed to 0.01 fails."""
+    rng = np.random.default_rng()
+    tau = float(rng.uniform(0.02, 0.9))
+    target, source = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in target.parameters()]
+    algo.soft_update_(target, source, tau)
+    for after, old, new in zip(target.parameters(), before, source.parameters()):
+        assert torch.allclose(after, (1 - tau) * old + tau * new, atol=1e-6), tau
 
 
 def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
