@@ -14,6 +14,8 @@ sys.path.insert(0, os.path.join(ROOT, "classroom"))
 import assign  # noqa: E402
 
 ASSIGN = [sys.executable, os.path.join(ROOT, "classroom", "assign.py")]
+# the kit grades copies in many processes: its own mark, which .ci/run runs after the default suite
+pytestmark = pytest.mark.kit
 
 
 def kit(*args, timeout=900, env=None):
