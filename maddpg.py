@@ -390,16 +390,6 @@ def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) 
 
 
 @torch.no_grad()
-def clip_grad_norm_per_tensor_fast_(parameters: list[torch.Tensor], max_norm: float) -> None:
-    """clip_grad_norm_per_tensor_ in two fused calls over all tensors instead of three small ops
-    per tensor: the hot path (about 2x faster per call here), tested bit-equal to the plain function."""
-    grads = [p.grad for p in parameters if p.grad is not None]
-    norms = torch.stack(torch._foreach_norm(grads))
-    scales = max_norm / norms.clamp(min=max_norm)
-    torch._foreach_mul_(grads, list(scales.unbind()))
-
-
-@torch.no_grad()
 def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
     """[L15] theta' <- tau * theta + (1 - tau) * theta'."""
     for target_param, param in zip(target.parameters(), source.parameters()):
@@ -473,7 +463,7 @@ class ReplayBuffer:
     agent order, concatenated), every action, every reward, every next observation and the
     termination flag, side by side in one array, so that a minibatch is one gather of contiguous
     rows (on a full 1e6-row buffer each row drawn is one miss of the memory cache, not five).
-    `obs`, `actions`, `rewards`, `next_obs` and `terminated` are views of its columns.
+    `obs`, `actions`, `rewards`, `next_obs` and `terminated` are named views of its columns.
     Overwrites the oldest row when full."""
 
     FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
@@ -485,12 +475,14 @@ class ReplayBuffer:
     def __init__(self, capacity: int, obs_dims: list[int], action_dims: list[int]):
         self.capacity = capacity
         widths = self.widths(obs_dims, action_dims)
-        self.columns = dict(zip(self.FIELDS, slices_of(list(widths))))
+        self.columns = slices_of(list(widths))  # the fields' columns, in FIELDS' order
         self.rows = np.zeros((capacity, sum(widths)), dtype=np.float32)
-        for name, columns in self.columns.items():
-            setattr(self, name, self.rows[:, columns])
+        self.obs, self.actions, self.rewards, self.next_obs, self.terminated = (self.rows[:, c] for c in self.columns)
         self.pos = 0
         self.size = 0
+
+    def views(self) -> tuple[np.ndarray, ...]:
+        return self.obs, self.actions, self.rewards, self.next_obs, self.terminated
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray, terminated: bool) -> None:
         self.obs[self.pos] = obs
@@ -506,19 +498,19 @@ class ReplayBuffer:
         rewards, next_obs, terminated), column views of one gathered (batch_size, width) tensor."""
         index = rng.integers(0, self.size, size=batch_size)
         batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: 2x faster than rows[index]
-        return tuple(batch[:, columns] for columns in self.columns.values())
+        return tuple(batch[:, columns] for columns in self.columns)
 
     def state_dict(self) -> dict[str, Any]:
         # The filled rows where they are, with the write position: a restored buffer draws the
         # same minibatches from the same generator state, also after it has wrapped around.
-        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy()) for name in self.FIELDS}
+        arrays = {name: torch.from_numpy(view[:self.size].copy()) for name, view in zip(self.FIELDS, self.views())}
         return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
-        for name in self.FIELDS:
-            getattr(self, name)[:state["size"]] = state[name].numpy()
+        for name, view in zip(self.FIELDS, self.views()):
+            view[:state["size"]] = state[name].numpy()
         self.size, self.pos = state["size"], state["pos"]
 
 
@@ -550,7 +542,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     qf_loss = critic_loss(q, y)
     critic_optimizers[i].zero_grad()
     qf_loss.backward()
-    clip_grad_norm_per_tensor_fast_(list(critics[i].parameters()), args.grad_clip)
+    clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
     critic_optimizers[i].step()
 
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
@@ -561,7 +553,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     actor_params = list(actors[i].parameters())
     actor_optimizers[i].zero_grad()
     pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
-    clip_grad_norm_per_tensor_fast_(actor_params, args.grad_clip)
+    clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
     actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update

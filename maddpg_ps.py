@@ -456,16 +456,6 @@ def clip_grad_norm_per_tensor_(parameters: list[torch.Tensor], max_norm: float) 
 
 
 @torch.no_grad()
-def clip_grad_norm_per_tensor_fast_(parameters: list[torch.Tensor], max_norm: float) -> None:
-    """clip_grad_norm_per_tensor_ in two fused calls over all tensors instead of three small ops
-    per tensor: the hot path (about 2x faster per call here), tested bit-equal to the plain function."""
-    grads = [p.grad for p in parameters if p.grad is not None]
-    norms = torch.stack(torch._foreach_norm(grads))
-    scales = max_norm / norms.clamp(min=max_norm)
-    torch._foreach_mul_(grads, list(scales.unbind()))
-
-
-@torch.no_grad()
 def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
     """[L15] theta' <- tau * theta + (1 - tau) * theta'."""
     for target_param, param in zip(target.parameters(), source.parameters()):
@@ -550,27 +540,6 @@ def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int]
                     sent = sent + torch.from_numpy(rng.standard_normal(sent.shape, dtype=np.float32) * noise_std).to(sent.device)
                 # received <- received + alpha * (sent - received): at alpha 1 an exact copy, at 0 no change
                 received.lerp_(sent, alpha)
-
-
-@torch.no_grad()
-def share_within_class_fast_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
-                             share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
-                             critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
-                             optimizers: Optional[dict[str, list[torch.optim.Optimizer]]] = None) -> None:
-    """share_within_class_ in one fused lerp over every receiving tensor of every network, instead
-    of one call per tensor (24 (N - 1) of them): the hot path, tested equal to the plain function.
-    With noise, aligned critic columns or shared optimizer state it is the plain function."""
-    if noise_std > 0 or critic_columns is not None or optimizers is not None:
-        share_within_class_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns, optimizers)
-        return
-    receiving, sending = [], []
-    for kind in share_nets:
-        sent = list(networks[kind][source].parameters())
-        for k in indices:
-            if k != source:
-                receiving += networks[kind][k].parameters()
-                sending += sent
-    torch._foreach_lerp_(receiving, sending, alpha)
 
 
 @torch.no_grad()
@@ -670,7 +639,7 @@ class ReplayBuffer:
     agent order, concatenated), every action, every reward, every next observation and the
     termination flag, side by side in one array, so that a minibatch is one gather of contiguous
     rows (on a full 1e6-row buffer each row drawn is one miss of the memory cache, not five).
-    `obs`, `actions`, `rewards`, `next_obs` and `terminated` are views of its columns.
+    `obs`, `actions`, `rewards`, `next_obs` and `terminated` are named views of its columns.
     Overwrites the oldest row when full."""
 
     FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated")
@@ -682,12 +651,14 @@ class ReplayBuffer:
     def __init__(self, capacity: int, obs_dims: list[int], action_dims: list[int]):
         self.capacity = capacity
         widths = self.widths(obs_dims, action_dims)
-        self.columns = dict(zip(self.FIELDS, slices_of(list(widths))))
+        self.columns = slices_of(list(widths))  # the fields' columns, in FIELDS' order
         self.rows = np.zeros((capacity, sum(widths)), dtype=np.float32)
-        for name, columns in self.columns.items():
-            setattr(self, name, self.rows[:, columns])
+        self.obs, self.actions, self.rewards, self.next_obs, self.terminated = (self.rows[:, c] for c in self.columns)
         self.pos = 0
         self.size = 0
+
+    def views(self) -> tuple[np.ndarray, ...]:
+        return self.obs, self.actions, self.rewards, self.next_obs, self.terminated
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray, terminated: bool) -> None:
         self.obs[self.pos] = obs
@@ -703,19 +674,19 @@ class ReplayBuffer:
         rewards, next_obs, terminated), column views of one gathered (batch_size, width) tensor."""
         index = rng.integers(0, self.size, size=batch_size)
         batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: 2x faster than rows[index]
-        return tuple(batch[:, columns] for columns in self.columns.values())
+        return tuple(batch[:, columns] for columns in self.columns)
 
     def state_dict(self) -> dict[str, Any]:
         # The filled rows where they are, with the write position: a restored buffer draws the
         # same minibatches from the same generator state, also after it has wrapped around.
-        arrays = {name: torch.from_numpy(getattr(self, name)[:self.size].copy()) for name in self.FIELDS}
+        arrays = {name: torch.from_numpy(view[:self.size].copy()) for name, view in zip(self.FIELDS, self.views())}
         return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
-        for name in self.FIELDS:
-            getattr(self, name)[:state["size"]] = state[name].numpy()
+        for name, view in zip(self.FIELDS, self.views()):
+            view[:state["size"]] = state[name].numpy()
         self.size, self.pos = state["size"], state["pos"]
 
 
@@ -747,7 +718,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     qf_loss = critic_loss(q, y)
     critic_optimizers[i].zero_grad()
     qf_loss.backward()
-    clip_grad_norm_per_tensor_fast_(list(critics[i].parameters()), args.grad_clip)
+    clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
     critic_optimizers[i].step()
 
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
@@ -758,7 +729,7 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     actor_params = list(actors[i].parameters())
     actor_optimizers[i].zero_grad()
     pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
-    clip_grad_norm_per_tensor_fast_(actor_params, args.grad_clip)
+    clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
     actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update
@@ -804,7 +775,7 @@ def policy_evolution(buffer: ReplayBuffer, networks: dict[str, list[nn.Module]],
         if sharing and len(indices) > 1 and due:  # [Alg1 L12]
             share_start = time.perf_counter()
             for _ in range(due):
-                share_within_class_fast_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
+                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
                                     share_rng, critic_columns,
                                     optimizers if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
             shared[class_name] = {"source": updated[0], "shares": due, "seconds": time.perf_counter() - share_start}

@@ -77,8 +77,7 @@ EXERCISES = [
              ("tests/test_units.py::test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient",)),
     Exercise("clip_grad_norm_per_tensor_", "openai/maddpg: tf.clip_by_norm on every gradient tensor",
              ("tests/test_units.py::test_clip_is_per_tensor_like_tf_clip_by_norm",
-              "tests/test_units.py::test_fast_clip_equals_the_plain_one"),
-             twins=(("clip_grad_norm_per_tensor_fast_", "    return clip_grad_norm_per_tensor_(parameters, max_norm)  # the exercise\n"),)),
+              "tests/test_units.py::test_clip_scales_each_tensor_to_its_own_norm")),
     Exercise("soft_update_", "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
              ("tests/test_units.py::test_soft_update_hand_values", "tests/test_units.py::test_soft_update_other_tau_drawn_now")),
     Exercise("policy_evolution", "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
@@ -98,10 +97,7 @@ EXERCISES = [
               "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
               "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
               "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
-              "tests/test_ps.py::test_fast_sharing_equals_the_plain_one"),
-             twins=(("share_within_class_fast_",
-                     "    share_within_class_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns,\n"
-                     "                        optimizers)  # the exercise\n"),)),
+              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically")),
 ]
 BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
 

@@ -59,26 +59,21 @@ def test_soft_sharing_hand_values():
     assert torch.allclose(flat(networks["critic"][1]), expected, atol=1e-7)
 
 
-def test_fast_sharing_equals_the_plain_one():
+def test_repeated_shares_move_each_listed_network_geometrically():
     for share_nets, alpha, source in ((KINDS, 0.95, 2), (("actor", "target_critic"), 0.5, 0), (KINDS, 1.0, 3)):
-        plain, fast = make_networks(n=4, seed=1), make_networks(n=4, seed=1)
+        networks = make_networks(n=4, seed=1)
+        before = snapshot(networks)
         for _ in range(2):
-            maddpg_ps.share_within_class_(plain, [0, 1, 2, 3], source, share_nets, alpha, 0.0, np.random.default_rng(0))
-            maddpg_ps.share_within_class_fast_(fast, [0, 1, 2, 3], source, share_nets, alpha, 0.0,
-                                               np.random.default_rng(0))
-        assert all(torch.equal(a, b) for kind in KINDS for a, b in zip(snapshot(plain)[kind], snapshot(fast)[kind]))
-        before, after = snapshot(make_networks(n=4, seed=1)), snapshot(fast)
-        receiver = 1 if source != 1 else 0
-        # two shares: the receiver has moved 1 - (1 - alpha)^2 of the way to the (unchanged) sender
-        expected = before[share_nets[0]][receiver] + (1 - (1 - alpha) ** 2) * (
-            before[share_nets[0]][source] - before[share_nets[0]][receiver])
-        assert torch.allclose(after[share_nets[0]][receiver], expected, atol=1e-6)
-        assert torch.equal(after[share_nets[0]][source], before[share_nets[0]][source])
-    # with noise it is the plain function, draws included
-    plain, fast = make_networks(n=3), make_networks(n=3)
-    maddpg_ps.share_within_class_(plain, [0, 1, 2], 0, ("critic",), 1.0, 0.1, np.random.default_rng(5))
-    maddpg_ps.share_within_class_fast_(fast, [0, 1, 2], 0, ("critic",), 1.0, 0.1, np.random.default_rng(5))
-    assert all(torch.equal(a, b) for a, b in zip(snapshot(plain)["critic"], snapshot(fast)["critic"]))
+            maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], source, share_nets, alpha, 0.0, np.random.default_rng(0))
+        after = snapshot(networks)
+        for kind in share_nets:
+            for receiver in set(range(4)) - {source}:
+                # two shares: the receiver has moved 1 - (1 - alpha)^2 of the way to the (unchanged) sender
+                expected = before[kind][receiver] + (1 - (1 - alpha) ** 2) * (before[kind][source] - before[kind][receiver])
+                assert torch.allclose(after[kind][receiver], expected, atol=1e-6)
+            assert torch.equal(after[kind][source], before[kind][source])
+        for kind in set(KINDS) - set(share_nets):
+            assert all(torch.equal(a, b) for a, b in zip(before[kind], after[kind]))
 
 
 def test_share_nets_actor_leaves_the_critics_alone():

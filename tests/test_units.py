@@ -73,18 +73,17 @@ def test_clip_is_per_tensor_like_tf_clip_by_norm(algo):
     assert torch.allclose(small.grad, torch.tensor([0.3, 0.0]))  # a global norm would have shrunk it
 
 
-def test_fast_clip_equals_the_plain_one(algo):
+def test_clip_scales_each_tensor_to_its_own_norm(algo):
     torch.manual_seed(0)
     critic = algo.Critic(6, 4, 8)
     grads = [torch.randn_like(p) * scale for p, scale in zip(critic.parameters(), (0.1, 3.0, 0.2, 5.0, 0.01, 2.0))]
-    copies = []
-    for clip in (algo.clip_grad_norm_per_tensor_, algo.clip_grad_norm_per_tensor_fast_):
-        for p, g in zip(critic.parameters(), grads):
-            p.grad = g.clone()
-        clip(list(critic.parameters()), 0.5)
-        copies.append([p.grad.clone() for p in critic.parameters()])
-    assert all(torch.equal(a, b) for a, b in zip(*copies))  # bit for bit: the same numbers on the hot path
-    assert any(torch.equal(a, g) for a, g in zip(copies[0], grads))  # the small ones untouched
+    for p, g in zip(critic.parameters(), grads):
+        p.grad = g.clone()
+    algo.clip_grad_norm_per_tensor_(list(critic.parameters()), 0.5)
+    for p, g in zip(critic.parameters(), grads):
+        expected = g * 0.5 / g.norm() if g.norm() > 0.5 else g  # tf.clip_by_norm, tensor by tensor
+        assert torch.allclose(p.grad, expected, rtol=1e-6, atol=0)
+    assert any(g.norm() < 0.5 for g in grads) and any(g.norm() > 0.5 for g in grads)  # both cases drawn
 
 
 def test_soft_update_hand_values(algo):
