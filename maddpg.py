@@ -514,18 +514,58 @@ class ReplayBuffer:
         self.size, self.pos = state["size"], state["pos"]
 
 
+# ---------------------------------------------------------------------------- the agents
+@dataclass
+class Agents:
+    """Every agent's four networks and two Adam optimizers (index i: agent i), and the joint layout:
+    where each agent's observation and action sit in a joint row, and its action's parts."""
+    actors: list[Actor]
+    critics: list[Critic]
+    target_actors: list[Actor]
+    target_critics: list[Critic]
+    actor_optimizers: list[torch.optim.Optimizer]
+    critic_optimizers: list[torch.optim.Optimizer]
+    obs_slices: list[slice]
+    action_slices: list[slice]
+    action_parts: list[tuple[int, ...]]
+
+    def networks(self) -> dict[str, list[nn.Module]]:
+        """The networks by their checkpoint's names (for the bookkeeping)."""
+        return {"actor": self.actors, "critic": self.critics, "target_actor": self.target_actors,
+                "target_critic": self.target_critics}
+
+    def optimizers(self) -> dict[str, list[torch.optim.Optimizer]]:
+        return {"actor": self.actor_optimizers, "critic": self.critic_optimizers}
+
+
+def make_agents(obs_dims: list[int], action_dims: list[int], action_parts: list[tuple[int, ...]], hidden_dim: int,
+                learning_rate: float, device: torch.device) -> Agents:
+    """Every network with its own random initialization: openai/maddpg does not copy the online
+    weights into the targets at the start."""
+    n_agents = len(obs_dims)
+    actors = [Actor(obs_dims[i], action_dims[i], hidden_dim).to(device) for i in range(n_agents)]
+    critics = [Critic(sum(obs_dims), sum(action_dims), hidden_dim).to(device) for _ in range(n_agents)]
+    target_actors = [Actor(obs_dims[i], action_dims[i], hidden_dim).to(device) for i in range(n_agents)]
+    target_critics = [Critic(sum(obs_dims), sum(action_dims), hidden_dim).to(device) for _ in range(n_agents)]
+    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
+    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
+    # fused=True: the same Adam in one kernel per step instead of a dozen (docs/speed.md)
+    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=learning_rate, fused=True) for a in actors]
+    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=learning_rate, fused=True) for c in critics]
+    return Agents(actors, critics, target_actors, target_critics, actor_optimizers, critic_optimizers,
+                  slices_of(obs_dims), slices_of(action_dims), action_parts)
+
+
 # ---------------------------------------------------------------------------- one agent's update
 class NonFiniteError(RuntimeError):
     """A loss or a parameter became NaN or infinite."""
 
 
-def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], critics: list[Critic],
-                 target_actors: list[Actor], target_critics: list[Critic],
-                 actor_optimizers: list[torch.optim.Optimizer], critic_optimizers: list[torch.optim.Optimizer],
-                 obs_slices: list[slice], action_slices: list[slice], action_parts: list[tuple[int, ...]],
-                 args: Args) -> tuple[float, float, float]:
+def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: Args) -> tuple[float, float, float]:
     """[L11]-[L15] for agent i on its own minibatch. Returns (critic loss, actor loss, mean Q)."""
     obs, actions, rewards, next_obs, terminated = batch
+    actors, critics, target_actors, target_critics = agents.actors, agents.critics, agents.target_actors, agents.target_critics
+    obs_slices, action_slices, action_parts = agents.obs_slices, agents.action_slices, agents.action_parts
     n_agents = len(actors)
 
     # [L11] a'_k = Gumbel-Softmax sample of target actor k (openai/maddpg samples, with fresh noise)
@@ -540,10 +580,10 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     # [L12] critic step
     q = critics[i](obs, actions)
     qf_loss = critic_loss(q, y)
-    critic_optimizers[i].zero_grad()
+    agents.critic_optimizers[i].zero_grad()
     qf_loss.backward()
     clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
-    critic_optimizers[i].step()
+    agents.critic_optimizers[i].step()
 
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
     logits = actors[i](obs[:, obs_slices[i]])
@@ -551,10 +591,10 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     joint_actions = replace_agent_action(actions, action_slices[i], policy_action)
     pg_loss = actor_loss(critics[i](obs, joint_actions), logits, args.logit_reg)
     actor_params = list(actors[i].parameters())
-    actor_optimizers[i].zero_grad()
+    agents.actor_optimizers[i].zero_grad()
     pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
     clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
-    actor_optimizers[i].step()
+    agents.actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update
     soft_update_(target_actors[i], actors[i], args.tau)
@@ -571,20 +611,15 @@ def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str
 
 
 # ---------------------------------------------------------------------------- the policy evolution
-def policy_evolution(buffer: ReplayBuffer, networks: dict[str, list[nn.Module]],
-                     optimizers: dict[str, list[torch.optim.Optimizer]], obs_slices: list[slice],
-                     action_slices: list[slice], action_parts: list[tuple[int, ...]],
-                     minibatch_rng: np.random.Generator, args: Args,
+def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.random.Generator, args: Args,
                      device: torch.device) -> dict[int, tuple[float, float, float]]:
     """[L9]-[L15] One policy evolution: every agent in order, each on its own minibatch (openai/maddpg
     draws indices per agent), so that agent k's critic target already uses the target actors that
     agents j < k have just soft-updated. Returns {agent: (critic loss, actor loss, mean Q)}."""
     losses = {}
-    for i in range(len(networks["actor"])):  # [L9]
+    for i in range(len(agents.actors)):  # [L9]
         batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] agent i's own minibatch
-        losses[i] = update_agent(i, batch, networks["actor"], networks["critic"], networks["target_actor"],
-                                 networks["target_critic"], optimizers["actor"], optimizers["critic"],
-                                 obs_slices, action_slices, action_parts, args)  # [L11]-[L15]
+        losses[i] = update_agent(i, batch, agents, args)  # [L11]-[L15]
     return losses
 
 
@@ -648,22 +683,10 @@ def train(args: Args) -> None:
     obs_dims = [spec.obs_dim for spec in specs]
     action_dims = [spec.action_dim for spec in specs]
     action_parts = [spec.action_parts for spec in specs]
-    obs_slices, action_slices = slices_of(obs_dims), slices_of(action_dims)
 
     # ---------------------------------------------------------------- networks
-    # Every network gets its own random initialization: openai/maddpg does not copy the online
-    # weights into the targets at the start.
-    actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    target_actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    target_critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
-    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
-    # fused=True: the same Adam in one kernel per step instead of a dozen (2.5x faster here)
-    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
-    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
-    networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
-    optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
+    agents = make_agents(obs_dims, action_dims, action_parts, args.hidden_dim, args.learning_rate, device)
+    networks, optimizers = agents.networks(), agents.optimizers()  # by name, for the bookkeeping
     if args.evaluate:
         evaluate_checkpoint(args, checkpoint, networks, specs, id_features)
         return
@@ -680,7 +703,7 @@ def train(args: Args) -> None:
           + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
           + f"; {args.total_episodes} episodes; run directory {run.run_dir}", flush=True)
     class_layouts = class_layouts_of(specs, classes)
-    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
     del checkpoint  # restored: its copy of the buffer (up to 0.5 GB) is not held for the rest of the run
     state = run.state
@@ -694,7 +717,7 @@ def train(args: Args) -> None:
                 joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
                 # [L6]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    env_actions(joint_action, names, action_slices, state.global_step))
+                    env_actions(joint_action, names, agents.action_slices, state.global_step))
                 next_obs = joint_observation(next_obs_dict, names, id_features)
                 rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
@@ -709,9 +732,8 @@ def train(args: Args) -> None:
                 if buffer.size >= args.learning_starts and state.global_step % args.train_every == 0:
                     before = progress.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
-                    losses = policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, action_parts,
-                                              rngs["minibatch"], args, device)  # [L9]-[L15]
-                    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+                    losses = policy_evolution(buffer, agents, rngs["minibatch"], args, device)  # [L9]-[L15]
+                    acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
                     state.policy_evolution_seconds += time.perf_counter() - update_start
                     state.policy_evolutions += 1
                     check_finite(losses, networks, names, state.global_step)

@@ -53,6 +53,7 @@
 # As in openai/maddpg, [L9]-[L15] run once every `train_every` (100) environment steps, and each
 # agent's targets are soft-updated right after its own actor step, inside the [L9] loop.
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -512,6 +513,52 @@ def aligned_critic_columns(n_inputs: int, obs_slices: list[slice], action_slices
     return columns
 
 
+@dataclass
+class ShareSchedule:
+    """[Alg1 L8] and [Alg1 L12]: which classes share, and when. At a policy evolution it says how
+    many shares fall due for a class (shares_due, share_interval), records the shares done, and its
+    state goes into the checkpoint (state_dict), so that a resumed run shares when an uninterrupted one would."""
+    classes: dict[str, list[int]]  # every class: its agents' indices
+    sharing: list[str]  # the classes that share (--ps-classes)
+    rng: np.random.Generator  # I5: the draws of [Alg1 L8] and the sharing noise, a stream of their own
+    share_every: int
+    share_every_end: int
+    schedule: str
+    episodes: float  # I4: the episodes the linear schedule moves over, fixed at the run's start
+    last_share_step: dict[str, int] = dataclass_field(default_factory=dict)
+    share_credit: dict[str, int] = dataclass_field(default_factory=dict)  # steps carried to the next share
+    shares: dict[str, int] = dataclass_field(default_factory=dict)  # per class that can share: shares so far
+    seconds: float = 0.0  # time spent sharing, part of the policy evolutions'
+
+    @classmethod
+    def start(cls, args: "Args", classes: dict[str, list[int]], sharing: list[str], rng: np.random.Generator) -> "ShareSchedule":
+        return cls(classes, sharing, rng, args.share_every, args.share_every_end, args.share_schedule,
+                   args.share_schedule_fraction * args.total_episodes, shares={c: 0 for c in sharing if len(classes[c]) > 1})
+
+    def interval(self, episode: int) -> int:
+        """[Alg1 L12] I4: the share interval after `episode` training episodes."""
+        return share_interval(episode / self.episodes, self.share_every, self.share_every_end, self.schedule, 1.0)
+
+    def due(self, class_name: str, global_step: int, interval: int) -> tuple[int, int]:
+        """[Alg1 L12] I3: the shares due now, in environment steps since the class's last share, and the steps carried."""
+        since = global_step - self.last_share_step[class_name] if class_name in self.last_share_step else None
+        return shares_due(since, self.share_credit.get(class_name, 0), interval)
+
+    def record(self, class_name: str, global_step: int, carried: int, count: int, seconds: float) -> None:
+        self.last_share_step[class_name], self.share_credit[class_name] = global_step, carried
+        self.shares[class_name] += count
+        self.seconds += seconds
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"sharing_seconds": self.seconds, "schedule_episodes": self.episodes, "last_share_step": self.last_share_step,
+                "share_credit": self.share_credit, "shares": self.shares}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        # a larger --total-episodes on resume does not stretch the schedule
+        self.seconds, self.episodes = state["sharing_seconds"], state["schedule_episodes"]
+        self.last_share_step, self.share_credit, self.shares = state["last_share_step"], state["share_credit"], state["shares"]
+
+
 @torch.no_grad()
 def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
                         share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
@@ -690,18 +737,58 @@ class ReplayBuffer:
         self.size, self.pos = state["size"], state["pos"]
 
 
+# ---------------------------------------------------------------------------- the agents
+@dataclass
+class Agents:
+    """Every agent's four networks and two Adam optimizers (index i: agent i), and the joint layout:
+    where each agent's observation and action sit in a joint row, and its action's parts."""
+    actors: list[Actor]
+    critics: list[Critic]
+    target_actors: list[Actor]
+    target_critics: list[Critic]
+    actor_optimizers: list[torch.optim.Optimizer]
+    critic_optimizers: list[torch.optim.Optimizer]
+    obs_slices: list[slice]
+    action_slices: list[slice]
+    action_parts: list[tuple[int, ...]]
+
+    def networks(self) -> dict[str, list[nn.Module]]:
+        """The networks by their checkpoint's names (for the bookkeeping)."""
+        return {"actor": self.actors, "critic": self.critics, "target_actor": self.target_actors,
+                "target_critic": self.target_critics}
+
+    def optimizers(self) -> dict[str, list[torch.optim.Optimizer]]:
+        return {"actor": self.actor_optimizers, "critic": self.critic_optimizers}
+
+
+def make_agents(obs_dims: list[int], action_dims: list[int], action_parts: list[tuple[int, ...]], hidden_dim: int,
+                learning_rate: float, device: torch.device) -> Agents:
+    """Every network with its own random initialization: openai/maddpg does not copy the online
+    weights into the targets at the start."""
+    n_agents = len(obs_dims)
+    actors = [Actor(obs_dims[i], action_dims[i], hidden_dim).to(device) for i in range(n_agents)]
+    critics = [Critic(sum(obs_dims), sum(action_dims), hidden_dim).to(device) for _ in range(n_agents)]
+    target_actors = [Actor(obs_dims[i], action_dims[i], hidden_dim).to(device) for i in range(n_agents)]
+    target_critics = [Critic(sum(obs_dims), sum(action_dims), hidden_dim).to(device) for _ in range(n_agents)]
+    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
+    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
+    # fused=True: the same Adam in one kernel per step instead of a dozen (docs/speed.md)
+    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=learning_rate, fused=True) for a in actors]
+    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=learning_rate, fused=True) for c in critics]
+    return Agents(actors, critics, target_actors, target_critics, actor_optimizers, critic_optimizers,
+                  slices_of(obs_dims), slices_of(action_dims), action_parts)
+
+
 # ---------------------------------------------------------------------------- one agent's update
 class NonFiniteError(RuntimeError):
     """A loss or a parameter became NaN or infinite."""
 
 
-def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], critics: list[Critic],
-                 target_actors: list[Actor], target_critics: list[Critic],
-                 actor_optimizers: list[torch.optim.Optimizer], critic_optimizers: list[torch.optim.Optimizer],
-                 obs_slices: list[slice], action_slices: list[slice], action_parts: list[tuple[int, ...]],
-                 args: Args) -> tuple[float, float, float]:
+def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: Args) -> tuple[float, float, float]:
     """[L11]-[L15] for agent i on its own minibatch. Returns (critic loss, actor loss, mean Q)."""
     obs, actions, rewards, next_obs, terminated = batch
+    actors, critics, target_actors, target_critics = agents.actors, agents.critics, agents.target_actors, agents.target_critics
+    obs_slices, action_slices, action_parts = agents.obs_slices, agents.action_slices, agents.action_parts
     n_agents = len(actors)
 
     # [L11] a'_k = Gumbel-Softmax sample of target actor k (openai/maddpg samples, with fresh noise)
@@ -716,10 +803,10 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     # [L12] critic step
     q = critics[i](obs, actions)
     qf_loss = critic_loss(q, y)
-    critic_optimizers[i].zero_grad()
+    agents.critic_optimizers[i].zero_grad()
     qf_loss.backward()
     clip_grad_norm_per_tensor_(list(critics[i].parameters()), args.grad_clip)
-    critic_optimizers[i].step()
+    agents.critic_optimizers[i].step()
 
     # [L13] actor step: only agent i's action is replaced by its policy's; the others come from D
     logits = actors[i](obs[:, obs_slices[i]])
@@ -727,10 +814,10 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], actors: list[Actor], c
     joint_actions = replace_agent_action(actions, action_slices[i], policy_action)
     pg_loss = actor_loss(critics[i](obs, joint_actions), logits, args.logit_reg)
     actor_params = list(actors[i].parameters())
-    actor_optimizers[i].zero_grad()
+    agents.actor_optimizers[i].zero_grad()
     pg_loss.backward(inputs=actor_params)  # the critic gets no gradient from the actor loss
     clip_grad_norm_per_tensor_(actor_params, args.grad_clip)
-    actor_optimizers[i].step()
+    agents.actor_optimizers[i].step()
 
     # [L15] openai/maddpg soft-updates agent i's targets right after its own update
     soft_update_(target_actors[i], actors[i], args.tau)
@@ -747,39 +834,39 @@ def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str
 
 
 # ---------------------------------------------------------------------------- the policy evolution
-def policy_evolution(buffer: ReplayBuffer, networks: dict[str, list[nn.Module]],
-                     optimizers: dict[str, list[torch.optim.Optimizer]], obs_slices: list[slice],
-                     action_slices: list[slice], action_parts: list[tuple[int, ...]],
-                     minibatch_rng: np.random.Generator, args: Args, device: torch.device,
-                     classes: dict[str, list[int]], sharing_classes: list[str], shares_now: dict[str, int],
-                     share_rng: np.random.Generator,
-                     critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
-                     ) -> tuple[dict[int, tuple[float, float, float]], dict[str, dict[str, Any]]]:
-    """[Alg1 L7]-[Alg1 L16] One policy evolution of MADDPG-PS. Per class: one agent drawn [Alg1 L8]
-    and updated on its own minibatch and reward [Alg1 L9]-[Alg1 L11], then `shares_now[class]`
-    shares from it to its classmates [Alg1 L12]-[Alg1 L15]. A class that does not share trains as in
-    MADDPG: every agent updated, in order. Returns {agent: (critic loss, actor loss, mean Q)} for
-    the updated agents, and {class: {"source", "shares", "seconds"}} for the classes that shared."""
-    losses, shared = {}, {}
-    for class_name, indices in classes.items():  # [Alg1 L7]
-        sharing = class_name in sharing_classes
+def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.random.Generator, args: Args,
+                     device: torch.device, schedule: ShareSchedule, global_step: int,
+                     episode: int) -> dict[int, tuple[float, float, float]]:
+    """[Alg1 L7]-[Alg1 L16] One policy evolution of MADDPG-PS, at `global_step` after `episode`
+    episodes. Per class: one agent drawn [Alg1 L8] and updated on its own minibatch and reward
+    [Alg1 L9]-[Alg1 L11], then the shares that fall due from it to its classmates [Alg1 L12]-[Alg1 L15],
+    recorded in `schedule`. A class that does not share trains as in MADDPG: every agent updated, in
+    order. Returns {agent: (critic loss, actor loss, mean Q)} for the updated agents."""
+    interval = schedule.interval(episode)  # [Alg1 L12] I4
+    critic_columns = None  # I8: the columns a shared critic is sent with under --critic-slots aligned
+    if args.critic_slots == "aligned":
+        critic_columns = functools.partial(aligned_critic_columns, agents.obs_slices[-1].stop + agents.action_slices[-1].stop,
+                                           agents.obs_slices, agents.action_slices)
+    losses = {}
+    for class_name, indices in schedule.classes.items():  # [Alg1 L7]
+        sharing = class_name in schedule.sharing
         # [Alg1 L8] one agent of a sharing class; every agent of the others, as in MADDPG
-        updated = [indices[share_rng.integers(len(indices))]] if sharing else indices
+        updated = [indices[schedule.rng.integers(len(indices))]] if sharing else indices
         for i in updated:  # [L9]
             batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] [Alg1 L9]
             # [Alg1 L10]-[Alg1 L11] agent i's own reward and critic over all agents
-            losses[i] = update_agent(i, batch, networks["actor"], networks["critic"], networks["target_actor"],
-                                     networks["target_critic"], optimizers["actor"], optimizers["critic"],
-                                     obs_slices, action_slices, action_parts, args)
-        due = shares_now.get(class_name, 0)
-        if sharing and len(indices) > 1 and due:  # [Alg1 L12]
+            losses[i] = update_agent(i, batch, agents, args)
+        if not (sharing and len(indices) > 1):
+            continue
+        due, carried = schedule.due(class_name, global_step, interval)  # [Alg1 L12] I3
+        if due:
             share_start = time.perf_counter()
             for _ in range(due):
-                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
-                                    share_rng, critic_columns,
-                                    optimizers if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
-            shared[class_name] = {"source": updated[0], "shares": due, "seconds": time.perf_counter() - share_start}
-    return losses, shared
+                share_within_class_(agents.networks(), indices, updated[0], args.share_nets, args.alpha, args.share_noise,
+                                    schedule.rng, critic_columns,
+                                    agents.optimizers() if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
+            schedule.record(class_name, global_step, carried, due, time.perf_counter() - share_start)
+    return losses
 
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
@@ -843,26 +930,10 @@ def train(args: Args) -> None:
     obs_dims = [spec.obs_dim for spec in specs]
     action_dims = [spec.action_dim for spec in specs]
     action_parts = [spec.action_parts for spec in specs]
-    obs_slices, action_slices = slices_of(obs_dims), slices_of(action_dims)
 
     # ---------------------------------------------------------------- networks [Alg1 L1]
-    # Every network gets its own random initialization: openai/maddpg does not copy the online
-    # weights into the targets at the start.
-    actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    target_actors = [Actor(obs_dims[i], action_dims[i], args.hidden_dim).to(device) for i in range(n_agents)]
-    target_critics = [Critic(sum(obs_dims), sum(action_dims), args.hidden_dim).to(device) for _ in range(n_agents)]
-    # DEVIATION D1: torch's Adam puts epsilon outside the bias correction of v (TF1's inside);
-    # with eps = 1e-8 the two differ only when sqrt(v) is of the order of 1e-8.
-    # fused=True: the same Adam in one kernel per step instead of a dozen (2.5x faster here)
-    actor_optimizers = [torch.optim.Adam(a.parameters(), lr=args.learning_rate, fused=True) for a in actors]
-    critic_optimizers = [torch.optim.Adam(c.parameters(), lr=args.learning_rate, fused=True) for c in critics]
-    networks = {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}
-    optimizers = {"actor": actor_optimizers, "critic": critic_optimizers}
-    critic_columns = None  # I8: the columns a shared critic is sent with under --critic-slots aligned
-    if args.critic_slots == "aligned":
-        def critic_columns(sender: int, receiver: int) -> torch.Tensor:
-            return aligned_critic_columns(sum(obs_dims) + sum(action_dims), obs_slices, action_slices, sender, receiver)
+    agents = make_agents(obs_dims, action_dims, action_parts, args.hidden_dim, args.learning_rate, device)
+    networks, optimizers = agents.networks(), agents.optimizers()  # by name, for the bookkeeping
     if args.evaluate:
         evaluate_checkpoint(args, checkpoint, networks, specs, id_features)
         return
@@ -876,14 +947,15 @@ def train(args: Args) -> None:
             # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the
             # rest of the run's randomness does not depend on them
             "share": np.random.default_rng([args.seed, 2])}
+    schedule = ShareSchedule.start(args, classes, sharing_classes, rngs["share"])
     stop = StopRequest()  # from here on a signal stops the run after an episode, with its checkpoint
-    run = open_run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, sharing_classes)
+    run = open_run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, schedule)
     print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
           + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
           + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run.run_dir}",
           flush=True)
     class_layouts = class_layouts_of(specs, classes)
-    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+    acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
     del checkpoint  # restored: its copy of the buffer (up to 0.5 GB) is not held for the rest of the run
     state = run.state
@@ -897,7 +969,7 @@ def train(args: Args) -> None:
                 joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
                 # [L6] [Alg1 L5]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    env_actions(joint_action, names, action_slices, state.global_step))
+                    env_actions(joint_action, names, agents.action_slices, state.global_step))
                 next_obs = joint_observation(next_obs_dict, names, id_features)
                 rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
@@ -910,30 +982,16 @@ def train(args: Args) -> None:
                 state.global_step += 1
 
                 if buffer.size >= args.learning_starts and state.global_step % args.train_every == 0:
-                    # [Alg1 L12] I3, I4: the shares that fall due, in environment steps since each class's last
-                    interval = share_interval(state.episode / state.schedule_episodes, args.share_every,
-                                              args.share_every_end, args.share_schedule, 1.0)
-                    due = {class_name: shares_due(state.global_step - state.last_share_step[class_name]
-                                                  if class_name in state.last_share_step else None,
-                                                  state.share_credit.get(class_name, 0), interval)
-                           for class_name in state.shares}
                     distances_before = progress.distances(sharing_classes) if progress.log_due() else {}
                     before = progress.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
-                    losses, shared = policy_evolution(buffer, networks, optimizers, obs_slices, action_slices,
-                                                      action_parts, rngs["minibatch"], args, device, classes,
-                                                      sharing_classes, {c: n for c, (n, _) in due.items()}, rngs["share"],
-                                                      critic_columns)  # [Alg1 L7]-[Alg1 L16]
-                    acting_weights = [actors_to_numpy([actors[i] for i in idx]) for idx in classes.values()]
+                    losses = policy_evolution(buffer, agents, rngs["minibatch"], args, device, schedule, state.global_step,
+                                              state.episode)  # [Alg1 L7]-[Alg1 L16]
+                    acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
                     state.policy_evolution_seconds += time.perf_counter() - update_start
                     state.policy_evolutions += 1
-                    for class_name, what in shared.items():
-                        state.last_share_step[class_name] = state.global_step
-                        state.share_credit[class_name] = due[class_name][1]
-                        state.shares[class_name] += what["shares"]
-                        state.sharing_seconds += what["seconds"]
                     check_finite(losses, networks, names, state.global_step)
-                    progress.log_losses(losses, interval, distances_before, before)
+                    progress.log_losses(losses, schedule.interval(state.episode), distances_before, before)
                     state.last_update.update({i: state.policy_evolutions for i in losses})
 
                 if terminated or any(truncations.values()):
@@ -1420,11 +1478,6 @@ class RunState:
     log_step: int = 0  # the step of the last losses' log (Progress)
     return_log_step: int = 0  # the step and episode of the last returns' log
     return_log_episode: int = 0
-    sharing_seconds: float = 0.0  # part of policy_evolution_seconds
-    schedule_episodes: float = 1.0  # I4: the episodes the linear schedule moves over, fixed at the start
-    last_share_step: dict[str, int] = dataclass_field(default_factory=dict)
-    share_credit: dict[str, int] = dataclass_field(default_factory=dict)  # steps carried to the next share
-    shares: dict[str, int] = dataclass_field(default_factory=dict)  # per class that can share: shares so far
     last_update: dict[int, int] = dataclass_field(default_factory=dict)  # agent: the policy evolution of its last update
 
     def to_checkpoint(self, n_agents: int) -> dict[str, Any]:
@@ -1434,8 +1487,6 @@ class RunState:
                 "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
                 "log_steps": [self.log_step, self.return_log_step, self.return_log_episode],
                 "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64),
-                "sharing_seconds": self.sharing_seconds, "schedule_episodes": self.schedule_episodes,
-                "last_share_step": self.last_share_step, "share_credit": self.share_credit, "shares": self.shares,
                 "last_update": self.last_update}
 
     @classmethod
@@ -1449,11 +1500,7 @@ class RunState:
                    # checkpoints before the log steps were kept: the resumed run logs from its step
                    **dict(zip(("log_step", "return_log_step", "return_log_episode"), checkpoint.get(
                        "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]]))),
-                   sharing_seconds=checkpoint["sharing_seconds"],
-                   # a larger --total-episodes on resume does not stretch the schedule
-                   schedule_episodes=checkpoint["schedule_episodes"],
-                   last_share_step=checkpoint["last_share_step"], share_credit=checkpoint["share_credit"],
-                   shares=checkpoint["shares"], last_update=checkpoint.get("last_update", {}))
+                   last_update=checkpoint.get("last_update", {}))
 
 
 @dataclass
@@ -1472,7 +1519,7 @@ class Run:
     buffer: ReplayBuffer
     rngs: dict[str, np.random.Generator]
     state: RunState
-    sharing_classes: list[str]
+    schedule: ShareSchedule  # [Alg1 L12]'s state, saved with the run's
     writer: Any = None
     segment_start: float = 0.0  # when the current stretch of training time began
     lock: Any = None  # run.lock, held while this process runs the directory (lock_run_dir)
@@ -1493,7 +1540,7 @@ class Run:
             "run_name": self.run_name, "agent_names": self.names, "agent_classes": self.classes,
             **{kind: [net.state_dict() for net in nets] for kind, nets in self.networks.items()},
             **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in self.optimizers.items()},
-            **self.state.to_checkpoint(len(self.names)),
+            **self.state.to_checkpoint(len(self.names)), **self.schedule.state_dict(),
             "rng": {**{name: rng.bit_generator.state for name, rng in self.rngs.items()},
                     "torch": torch.get_rng_state(), "env": self.env.unwrapped.np_random.bit_generator.state,
                     "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
@@ -1534,17 +1581,16 @@ class Run:
             "episodes": state.episode, "env_steps": state.global_step, "wall_seconds": state.wall_seconds,
             "seconds_per_1000_episodes": state.wall_seconds / max(state.episode, 1) * 1000,
             "policy_evolution_seconds": state.policy_evolution_seconds,
-            "sharing_seconds": state.sharing_seconds,  # part of policy_evolution_seconds
-            "policy_evolutions": state.policy_evolutions, "shares": state.shares,
-            "sharing": {"ps_classes": self.sharing_classes, "share_every": args.share_every, "alpha": args.alpha,
+            "sharing_seconds": self.schedule.seconds,  # part of policy_evolution_seconds
+            "policy_evolutions": state.policy_evolutions, "shares": self.schedule.shares,
+            "sharing": {"ps_classes": self.schedule.sharing, "share_every": args.share_every, "alpha": args.alpha,
                         "share_nets": list(args.share_nets), "share_schedule": args.share_schedule,
                         "share_every_end": args.share_every_end,
                         "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
                         "share_step": "environment steps (I3)", "critic_slots": args.critic_slots,
                         "share_optimizer_state": args.share_optimizer_state,
-                        "schedule_episodes": state.schedule_episodes,
-                        "final_share_interval": share_interval(state.episode / state.schedule_episodes, args.share_every,
-                                                               args.share_every_end, args.share_schedule, 1.0)},
+                        "schedule_episodes": self.schedule.episodes,
+                        "final_share_interval": self.schedule.interval(state.episode)},
             "final_return_episodes": len(returns),
             "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
@@ -1575,7 +1621,7 @@ class Run:
 def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any], names: list[str],
              classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
              optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
-             rngs: dict[str, np.random.Generator], sharing_classes: list[str]) -> Run:
+             rngs: dict[str, np.random.Generator], schedule: ShareSchedule) -> Run:
     """The run directory (made only now: the input is valid), or the resumed run's with everything
     its checkpoint holds restored; and its TensorBoard writer."""
     lock = None
@@ -1585,6 +1631,7 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
         remove_stale_temporaries(run_dir)  # of a process killed while writing
         load_networks(networks, optimizers, checkpoint)
         state = RunState.from_checkpoint(checkpoint)
+        schedule.load_state_dict(checkpoint)
         for name, rng in rngs.items():
             rng.bit_generator.state = checkpoint["rng"][name]
         torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -1600,8 +1647,7 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
         except OSError as error:
             fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
         lock = lock_run_dir(run_dir)
-        state = RunState(schedule_episodes=args.share_schedule_fraction * args.total_episodes,  # I4: fixed now
-                         shares={c: 0 for c in sharing_classes if len(classes[c]) > 1})
+        state = RunState()
     try:
         if not os.access(run_dir, os.W_OK):
             fail(f"the run directory {run_dir!r} is not writable")
@@ -1611,7 +1657,7 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
             shutil.rmtree(run_dir, ignore_errors=True)
         raise
     return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state,
-               sharing_classes, writer, lock=lock)
+               schedule, writer, lock=lock)
 
 
 def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -1830,12 +1876,12 @@ class Progress:
             for kind in ("actor", "critic"):
                 writer.add_scalar(f"sharing/param_distance_before/{kind}/{class_name}", distances_before[class_name][kind], step)
                 writer.add_scalar(f"sharing/param_distance_after/{kind}/{class_name}", after[kind], step)
-        for class_name in run.sharing_classes:
+        for class_name in run.schedule.sharing:
             writer.add_scalar(f"sharing/interval/{class_name}", interval, step)
-        for class_name, count in state.shares.items():
+        for class_name, count in run.schedule.shares.items():
             writer.add_scalar(f"sharing/shares/{class_name}", count, step)
         writer.add_scalar("charts/policy_evolution_seconds", state.policy_evolution_seconds, step)
-        writer.add_scalar("charts/sharing_seconds", state.sharing_seconds, step)
+        writer.add_scalar("charts/sharing_seconds", run.schedule.seconds, step)
         now = time.perf_counter()
         writer.add_scalar("charts/SPS", (step - self.sps_step) / (now - self.last_log_time), step)
         self.run.state.log_step, self.sps_step, self.last_log_time = step, step, now

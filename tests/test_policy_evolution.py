@@ -25,7 +25,9 @@ def setup(module, n_agents, seed=0):
         buffer.add(rng.normal(size=joint_obs), rng.random(joint_act), rng.normal(size=n_agents), rng.normal(size=joint_obs), False)
     slices = lambda size: [slice(size * i, size * (i + 1)) for i in range(n_agents)]  # noqa: E731
     args = module.Args(batch_size=16, hidden_dim=16)
-    return networks, optimizers, buffer, slices(OBS), slices(ACT), [(ACT,)] * n_agents, args
+    agents = module.Agents(networks["actor"], networks["critic"], networks["target_actor"], networks["target_critic"],
+                           optimizers["actor"], optimizers["critic"], slices(OBS), slices(ACT), [(ACT,)] * n_agents)
+    return agents, networks, optimizers, buffer, args
 
 
 def flat(module):
@@ -43,12 +45,11 @@ def steps_taken(optimizers, kind, i):
 
 def test_maddpg_updates_every_agent_once_in_order():
     maddpg = importlib.import_module("maddpg")
-    networks, optimizers, buffer, obs_slices, action_slices, parts, args = setup(maddpg, 3)
-    reference = copy.deepcopy((networks, optimizers))
+    agents, networks, optimizers, buffer, args = setup(maddpg, 3)
+    reference = copy.deepcopy(agents)
     before = snapshot(networks)
     torch.manual_seed(7)  # the Gumbel noise of the target and policy actions
-    losses = maddpg.policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, parts,
-                                     np.random.default_rng(5), args, torch.device("cpu"))
+    losses = maddpg.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"))
     assert sorted(losses) == [0, 1, 2] and all(len(values) == 3 for values in losses.values())
     after = snapshot(networks)
     for i in range(3):
@@ -59,34 +60,34 @@ def test_maddpg_updates_every_agent_once_in_order():
             expected = (1 - args.tau) * before[f"target_{kind}"][i] + args.tau * after[kind][i]
             assert torch.allclose(after[f"target_{kind}"][i], expected, atol=1e-6)
     # the same as update_agent on agents 0, 1, 2 in that order, each on its own draw of minibatch indices
-    ref_networks, ref_optimizers = reference
     rng = np.random.default_rng(5)
     torch.manual_seed(7)
     for i in range(3):
         batch = buffer.sample(args.batch_size, rng, torch.device("cpu"))
-        maddpg.update_agent(i, batch, ref_networks["actor"], ref_networks["critic"], ref_networks["target_actor"],
-                            ref_networks["target_critic"], ref_optimizers["actor"], ref_optimizers["critic"],
-                            obs_slices, action_slices, parts, args)
-    assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(ref_networks)[kind]))
+        maddpg.update_agent(i, batch, reference, args)
+    assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(reference.networks())[kind]))
 
 
 @pytest.mark.parametrize("due", [0, 1, 2])
 def test_maddpg_ps_draws_one_agent_updates_it_and_shares_it(due):
     ps = importlib.import_module("maddpg_ps")
-    networks, optimizers, buffer, obs_slices, action_slices, parts, args = setup(ps, 5)
+    agents, networks, optimizers, buffer, args = setup(ps, 5)
     classes = {"agent": [0, 1, 2], "adversary": [3, 4]}  # only "agent" shares; "adversary" trains as in MADDPG
     drawn = [0, 1, 2][np.random.default_rng(9).integers(3)]  # the draw of [Alg1 L8], from the same stream
+    # [Alg1 L12]: the class last shared 100 * due steps ago, and shares every 100 steps: `due` shares fall due
+    schedule = ps.ShareSchedule(classes, ["agent"], np.random.default_rng(9), share_every=100, share_every_end=50,
+                                schedule="constant", episodes=1.0, last_share_step={"agent": 1000 - 100 * due},
+                                share_credit={"agent": 0}, shares={"agent": 0})
     before = snapshot(networks)
-    losses, shared = ps.policy_evolution(buffer, networks, optimizers, obs_slices, action_slices, parts,
-                                         np.random.default_rng(5), args, torch.device("cpu"), classes, ["agent"],
-                                         {"agent": due}, np.random.default_rng(9))
+    losses = ps.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"), schedule, 1000, 0)
     after = snapshot(networks)
     assert sorted(losses) == sorted([drawn, 3, 4])
     # exactly the drawn agent of the sharing class takes a gradient step; both of the other class do
     for i in range(5):
         expected_steps = 1 if i in (drawn, 3, 4) else 0
         assert steps_taken(optimizers, "actor", i) == expected_steps == steps_taken(optimizers, "critic", i)
-    assert shared == ({"agent": {"source": drawn, "shares": due, "seconds": shared["agent"]["seconds"]}} if due else {})
+    assert schedule.shares == {"agent": due}  # recorded, and the class's clock restarts now if it shared
+    assert schedule.last_share_step == {"agent": 1000} and schedule.share_credit == {"agent": 0}
     # classmates move by alpha toward the drawn agent, `due` times: gap * (1 - alpha)^due, all four networks
     for kind in after:
         for k in (0, 1, 2):

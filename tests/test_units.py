@@ -222,8 +222,9 @@ def test_update_agent_changes_only_agent_i(algo):
      batch) = make_agents(algo)
     before = {kind: [flat(m) for m in nets] for kind, nets in
               {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
-    algo.update_agent(1, batch, actors, critics, target_actors, target_critics, actor_opts, critic_opts,
-                      obs_slices, action_slices, parts, algo.Args())
+    agents = algo.Agents(actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices,
+                         action_slices, parts)
+    algo.update_agent(1, batch, agents, algo.Args())
     after = {kind: [flat(m) for m in nets] for kind, nets in
              {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
     for kind in before:
@@ -255,8 +256,9 @@ def test_update_agent_critic_step_matches_a_hand_built_target(algo):
         p.grad.mul_(0.5 / max(p.grad.norm().item(), 0.5))
     reference_opt.step()
     torch.set_rng_state(rng_state)
-    qf_loss, _, _ = algo.update_agent(0, batch, actors, critics, target_actors, target_critics, actor_opts, critic_opts,
-                                      obs_slices, action_slices, parts, algo.Args())
+    agents = algo.Agents(actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices,
+                         action_slices, parts)
+    qf_loss, _, _ = algo.update_agent(0, batch, agents, algo.Args())
     assert qf_loss == pytest.approx(loss.item(), rel=1e-5)
     assert torch.allclose(flat(critics[0]), flat(reference[0]), atol=1e-6)
     # the actor step that follows leaves the critic's gradient as the critic step made it
