@@ -139,7 +139,7 @@ def test_resume_is_exact_with_the_gap_options(tmp_path):
             assert all(torch.equal(a[k], b[k]) for k in a), kind
 
 
-# ---------------------------------------------------------------------------- faults at the edges (issue 9)
+# ---------------------------------------------------------------------------- faults at the edges
 def started(script, *args, output_dir, close_after=None):
     """A run in a subprocess, and a queue of its output lines (None at the end). With close_after,
     its stdout is closed after the line that starts so, like a terminal that is gone."""

@@ -1,4 +1,4 @@
-"""The sweep on Ray (issue 12): the local backend's numbers, a killed task resumed, Ctrl-C on the
+"""The sweep on Ray: the local backend's numbers, a killed task resumed, Ctrl-C on the
 driver continued by the same command, a node without the sweep folder, bad input. The tests that
 start Ray skip where it is not installed (requirements-cluster.txt; CI installs it)."""
 

@@ -184,7 +184,7 @@ def test_buffer_wraps_around_and_keeps_agents_joint(algo):
 
 def test_buffer_draws_whole_rows_as_indexing_would(algo):
     # one gather of joint rows: every field of a drawn transition is the row's own, as if each
-    # array were indexed apart with the same indices (the layout of the buffer before issue 10)
+    # array were indexed apart with the same indices (one array per field)
     rng = np.random.default_rng(3)
     buffer = algo.ReplayBuffer(50, [3, 2], [2, 3])
     fields = [rng.random((40, width), dtype=np.float32) for width in (5, 5, 2, 5, 1)]
