@@ -43,8 +43,8 @@ from typing import Any, Callable, Literal, NoReturn, Optional
 # Portable numerics (--numerics portable; docs/running.md, "Reproducibility"): the same floats on
 # every x86-64 CPU with AVX2, Intel or AMD. Each library picks its kernels by the CPU it finds when
 # it loads, so the caps go into the environment before numpy and torch are imported; a value
-# already set is kept. They cost about 1.1-1.2x a run's time (MKL's compatible path makes the matrix
-# products slower; docs/speed.md), so the default is native: each library's fastest kernels.
+# already set is kept. They make a run slower (MKL's compatible path makes the matrix products
+# slower; docs/speed.md has the figures), so the default is native: each library's fastest kernels.
 PORTABLE_NUMERICS = {
     "ATEN_CPU_CAPABILITY": "avx2",  # torch's vectorised kernels: AVX-512 CPUs would take avx512
     "MKL_CBWR": "COMPATIBLE",  # MKL: one code path on Intel and AMD (AVX2 differs between the two vendors)
@@ -120,7 +120,7 @@ class Args:
     torch_threads: int = 1
     """torch intra-op threads; 1 is fastest for these small networks and safe for parallel runs"""
     numerics: Literal["native", "portable"] = "native"
-    """portable: the same floats on every x86-64 CPU with AVX2, Intel or AMD, for about 1.1-1.2x the time (docs/running.md, Reproducibility); native: each library's fastest kernels for this CPU"""
+    """portable: the same floats on every x86-64 CPU with AVX2, Intel or AMD, at some cost in time (docs/running.md, Reproducibility; docs/speed.md); native: each library's fastest kernels for this CPU"""
     track: bool = False
     """if toggled, the run is tracked with Weights and Biases (needs `pip install wandb`)"""
     wandb_project_name: str = "maddpg"
@@ -160,7 +160,7 @@ class Args:
     reward: Literal["env", "team"] = "env"
     """env: mpe2's rewards; team: every agent receives the original environments' shared reward, the sum of all agents' rewards (openai/multiagent-particle-envs, scenarios with world.collaborative: simple_spread, simple_reference, simple_speaker_listener; D6)"""
     env_backend: Literal["fast", "pettingzoo"] = "fast"
-    """fast: mpe_utils.FastParallelEnv, one world step per joint action; pettingzoo: mpe2's parallel_env. The same numbers (tested); fast takes about half the time"""
+    """fast: mpe_utils.FastParallelEnv, one world step per joint action; pettingzoo: mpe2's parallel_env. The same numbers (tested); fast is the quicker (docs/speed.md)"""
     agent_id: bool = False
     """if toggled, each agent's observation gets a one-hot of its index within its class appended (beyond both papers: Gupta et al. 2017; Terry et al. 2020; D7)"""
 
@@ -354,7 +354,7 @@ def gumbel_softmax_sample(logits: torch.Tensor, action_parts: tuple[int, ...], n
 
 def softmax_rows(logits: torch.Tensor) -> torch.Tensor:
     """F.softmax(logits, dim=-1). Computed over dim 0 of the transpose because torch's CPU kernel
-    is about 6x slower over a last dimension of 5 than over a first one (same values)."""
+    is slower over a last dimension of 5 than over a first one (same values; docs/speed.md)."""
     return F.softmax(logits.t(), dim=0).t()
 
 
@@ -412,7 +412,7 @@ def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor]
 
 # ---------------------------------------------------------------------------- acting
 # Acting runs every environment step on one observation per agent, where torch's per-call
-# overhead costs about 3x a plain numpy forward pass. So each class's actors are copied to numpy,
+# overhead costs more than a plain numpy forward pass (docs/speed.md). So each class's actors are copied to numpy,
 # stacked (they have the same shapes), and the class acts in one batched pass. The copies are
 # refreshed after every policy evolution, so they always equal the torch actors.
 def actors_to_numpy(actors: list[Actor]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -497,7 +497,7 @@ class ReplayBuffer:
         """[L10] Uniform with replacement, like openai/maddpg's make_index. Returns (obs, actions,
         rewards, next_obs, terminated), column views of one gathered (batch_size, width) tensor."""
         index = rng.integers(0, self.size, size=batch_size)
-        batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: 2x faster than rows[index]
+        batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: faster than rows[index] (docs/speed.md)
         return tuple(batch[:, columns] for columns in self.columns)
 
     def state_dict(self) -> dict[str, Any]:
@@ -1599,7 +1599,7 @@ class Progress:
         state.episode_end_steps.append(state.global_step)
         state.episode_elapsed.append(run.clock())
         if state.global_step - state.return_log_step >= args.log_every:
-            # the mean over the episodes that ended since the last log (add_scalar costs ~0.1 ms)
+            # the mean over the episodes that ended since the last log (an add_scalar per episode would cost time)
             recent = np.array(state.episode_returns[-(state.episode - state.return_log_episode):])
             run.writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), state.global_step)
             for i, name in enumerate(run.names):

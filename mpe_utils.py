@@ -117,7 +117,7 @@ def make_env(
 
     backend "pettingzoo": mpe2's own `parallel_env` (PettingZoo's AEC-to-parallel conversion over
     its wrappers); "fast": FastParallelEnv over the same raw env, which returns exactly the same
-    numbers (tests/test_mpe_utils.py steps every scenario through both) in about half the time.
+    numbers (tests/test_mpe_utils.py steps every scenario through both) in less time (docs/speed.md).
 
     DEVIATION D2: mpe2's v3 scenarios, not openai/multiagent-particle-envs: the same soft action
     vector goes to the env, but mpe2 integrates positions with the old velocity, gives
@@ -147,8 +147,8 @@ class FastParallelEnv:
     """mpe2's parallel env, stepped once per joint action: every agent's action is set on the raw
     env and the world steps once, as the last agent's AEC step does; observations, rewards,
     terminations, truncations and infos are read from the raw env as PettingZoo's conversion reads
-    them. What is skipped is the conversion's agent-by-agent loop through the wrappers (about half
-    of a step's time), not any computation that produces a number.
+    them. What is skipped is the conversion's agent-by-agent loop through the wrappers (a large part
+    of a step's time; docs/speed.md), not any computation that produces a number.
 
     The action check is the ClipOutOfBoundsWrapper's: an action outside its Box (or not float32)
     is clipped to it, with PettingZoo's warning; a NaN action or a wrong shape is PettingZoo's error.
