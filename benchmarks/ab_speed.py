@@ -1,6 +1,7 @@
 """A/B speed of one script in two checkouts (e.g. a commit before a change and the working tree):
 alternating runs in fresh processes with one thread, ratios B / A taken within each round, medians
-over rounds. For "did this change slow anything down", on a machine whose speed drifts.
+over rounds (benchmarks/timing.py). For "did this change slow anything down", on a machine whose
+speed drifts.
 
     git worktree add /tmp/before e3fa6a6
     python benchmarks/ab_speed.py --a /tmp/before --b . --script maddpg_ps.py --rounds 5 \\
@@ -18,16 +19,19 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
+
+import timing
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+KEYS = ("seconds_per_1000_episodes", "policy_evolution_seconds")
 
 
 def one_run(checkout: str, script: str, episodes: int, extra: list[str]) -> dict:
     with tempfile.TemporaryDirectory() as out:
         command = [sys.executable, os.path.join(checkout, script), "--env", "simple_spread", "--total-episodes",
                    str(episodes), "--learning-starts", "1024", "--print-every", str(episodes), "--output-dir", out, *extra]
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        subprocess.run(command, check=True, capture_output=True, text=True, env=env, cwd=checkout)
+        subprocess.run(command, check=True, capture_output=True, text=True, env=timing.one_thread_env(), cwd=checkout)
         (run_dir,) = os.listdir(out)
         with open(os.path.join(out, run_dir, "summary.json")) as f:
             summary = json.load(f)
@@ -48,21 +52,25 @@ def main() -> None:
     args = parser.parse_args()
     extras = {"a": [x for x in args.a_extra.split(",") if x], "b": [x for x in args.b_extra.split(",") if x]}
     rounds = []
-    for number in range(args.rounds):
-        order = ("a", "b") if number % 2 == 0 else ("b", "a")
+    for number, order in timing.alternating_rounds(("a", "b"), args.rounds):
         result = {side: one_run(getattr(args, side), args.script, args.episodes, extras[side]) for side in order}
         rounds.append(result)
         print(f"round {number + 1}: " + ", ".join(f"{side} {result[side]['seconds_per_1000_episodes']:.1f} s/1000 ep"
                                                   for side in ("a", "b")), flush=True)
-    ratio = {key: [r["b"][key] / r["a"][key] for r in rounds] for key in ("seconds_per_1000_episodes", "policy_evolution_seconds")}
+    ratio = {key: timing.ratios([r["b"][key] for r in rounds], [r["a"][key] for r in rounds]) for key in KEYS}
+    summary = {key: timing.median_range(values) for key, values in ratio.items()}
     medians = {key: statistics.median(values) for key, values in ratio.items()}
     print(f"B / A, median over {args.rounds} rounds: whole run {medians['seconds_per_1000_episodes']:.3f} "
-          f"[{min(ratio['seconds_per_1000_episodes']):.3f}-{max(ratio['seconds_per_1000_episodes']):.3f}], "
+          f"[{summary['seconds_per_1000_episodes']['low']:.3f}-{summary['seconds_per_1000_episodes']['high']:.3f}], "
           f"policy evolution {medians['policy_evolution_seconds']:.3f} "
-          f"[{min(ratio['policy_evolution_seconds']):.3f}-{max(ratio['policy_evolution_seconds']):.3f}]")
+          f"[{summary['policy_evolution_seconds']['low']:.3f}-{summary['policy_evolution_seconds']['high']:.3f}]")
     out = os.path.join(ROOT, "benchmarks", "results", f"ab_{args.tag}.json")
     with open(out, "w") as f:
-        json.dump({"args": vars(args), "rounds": rounds, "ratio_b_over_a": ratio, "median": medians}, f, indent=2)
+        json.dump({"command": " ".join(["python", "benchmarks/ab_speed.py", *sys.argv[1:]]),
+                   "machine": timing.machine_stamp(), "date": time.strftime("%Y-%m-%d"),
+                   "checkouts": {side: timing.git_state(getattr(args, side)) for side in ("a", "b")},
+                   "args": vars(args), "rounds": rounds, "ratio_b_over_a": ratio, "median": medians,
+                   "summary": summary}, f, indent=2)
     print(f"wrote {out}")
 
 

@@ -9,7 +9,7 @@ process with one torch/BLAS thread:
   maddpg.py         the real script with its defaults, except --total-episodes and --learning-starts;
   maddpg_ps.py      (with --ps) the same command plus the sharing flags.
 The order inside a round alternates, ratios are taken within a round, and the median over
-rounds is reported (with the range). `--learning-starts` defaults to one batch (1024) so that
+rounds is reported (with the range): benchmarks/timing.py's protocol. `--learning-starts` defaults to one batch (1024) so that
 every measured episode but the first 41 includes learning, as in 98% of a default 60000-episode
 run. "Acting, storing and logging" is what a run spends besides its environment and its policy
 evolutions, per environment step, timed in the run's own process (maddpg.py is run with its env's
@@ -34,15 +34,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 
+from timing import alternating_rounds, machine_stamp, median_range, one_thread_env, ratios
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 FLOORS = {"floor_pettingzoo": "pettingzoo", "floor_fast": "fast"}
 # Fig. 6 of the paper: MADDPG-PS's training time over MADDPG's, simple_spread
 PAPER_WHOLE_RUN_RATIO = {2: 0.942, 3: 0.865, 4: 0.801, 5: 0.78}
@@ -74,7 +74,7 @@ def run_child(command: list[str]) -> tuple[str, int]:
     """Run a command with one thread; its stdout and its own peak resident set in bytes."""
     with tempfile.TemporaryFile("w+") as out:
         process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-                                   env={**os.environ, **ONE_THREAD})
+                                   env=one_thread_env())
         _, status, usage = os.wait4(process.pid, 0)
         process.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
@@ -199,10 +199,6 @@ def memory_report(args: argparse.Namespace) -> list[dict]:
     return rows
 
 
-def median_range(values: list[float]) -> dict:
-    return {"median": statistics.median(values), "low": min(values), "high": max(values)}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="simple_spread")
@@ -222,8 +218,7 @@ def main() -> None:
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
 
-    machine = {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(),
-               "python": platform.python_version()}
+    machine = machine_stamp()
     results_dir = os.path.join(ROOT, "benchmarks", "results")
     os.makedirs(results_dir, exist_ok=True)
     command = " ".join(["python", "benchmarks/speed.py", *sys.argv[1:]])
@@ -239,8 +234,7 @@ def main() -> None:
     kinds = ([] if args.no_floor else list(FLOORS)) + ["maddpg"] + (["maddpg_ps"] if args.ps else [])
     rows = []
     for n_agents in args.n_agents:
-        for repeat in range(args.repeats):
-            order = kinds if repeat % 2 == 0 else kinds[::-1]
+        for repeat, order in alternating_rounds(kinds, args.repeats):
             for kind in order:
                 if kind in FLOORS:
                     result = run_floor(args, n_agents, FLOORS[kind])
@@ -271,8 +265,7 @@ def main() -> None:
         entry["maddpg_ms_per_agent_update"] = median_range([e / c / n * 1000 for e, c in zip(evolution, counts)])
         if "floor_fast" in kinds:
             for floor in FLOORS:
-                entry[f"maddpg_over_{floor}"] = median_range(
-                    [m / f for m, f in zip(walls, per_repeat(n, floor, "wall_seconds"))])
+                entry[f"maddpg_over_{floor}"] = median_range(ratios(walls, per_repeat(n, floor, "wall_seconds")))
             # across processes: the run against the fast floor's separate run (noisy)
             entry["acting_storing_logging_us_per_step_vs_floor"] = median_range(
                 [(w - e - f) / steps * 1e6 for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds"))])
@@ -291,8 +284,8 @@ def main() -> None:
         if args.ps:
             ps_walls = per_repeat(n, "maddpg_ps", "wall_seconds")
             ps_evolution = per_repeat(n, "maddpg_ps", "policy_evolution_seconds")
-            entry["ps_over_maddpg_wall"] = median_range([p / m for p, m in zip(ps_walls, walls)])
-            entry["ps_over_maddpg_policy_evolution"] = median_range([p / m for p, m in zip(ps_evolution, evolution)])
+            entry["ps_over_maddpg_wall"] = median_range(ratios(ps_walls, walls))
+            entry["ps_over_maddpg_policy_evolution"] = median_range(ratios(ps_evolution, evolution))
             entry["cost_model_eq2_over_eq1"] = 1 / n  # one class of n agents: t_1 / (n t_1)
             entry["paper_whole_run_ratio"] = PAPER_WHOLE_RUN_RATIO.get(n)
         report.append(entry)

@@ -24,7 +24,8 @@ first step, as its loop checks `idx_step % learn_step == 0` before counting the 
 benchmarks/speed.py instead times episodes 1-1000 with --learning-starts 1024 (learning in 96% of
 them); the numbers here are per 1000 learning episodes in both programs.
 
-Ratios are taken within a round; the report gives their median and range over the rounds.
+Ratios are taken within a round; the report gives their median and range over the rounds
+(benchmarks/timing.py's protocol and summary, {"median", "low", "high"}).
 Writes benchmarks/peers/results/agilerl_<tag>.json and prints a table.
 """
 
@@ -34,24 +35,18 @@ import argparse
 import csv
 import json
 import os
-import platform
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from importlib import metadata
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-import speed  # noqa: E402  the floor and the one-thread environment of benchmarks/speed.py
+from timing import (alternating_rounds, machine_stamp, median_range, one_thread_env,  # noqa: E402
+                    package_version, ratios)
 
 KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped")
-
-
-def one_thread_env() -> dict[str, str]:
-    return {**os.environ, **speed.ONE_THREAD}
 
 
 def run_floor(args: argparse.Namespace) -> dict:
@@ -114,30 +109,6 @@ def run_agilerl(args: argparse.Namespace, grouped: bool) -> dict:
     return result
 
 
-def package_versions(packages: tuple[str, ...]) -> dict[str, str]:
-    found = {}
-    for package in packages:
-        try:
-            found[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            found[package] = "not installed"
-    return found
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return out.stdout.strip() + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def median_range(values: list[float]) -> dict[str, float]:
-    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="simple_spread")
@@ -166,8 +137,7 @@ def main() -> None:
 
     rows = []
     started = time.strftime("%Y-%m-%d %H:%M:%S")
-    for round_index in range(args.rounds):
-        order = args.kinds if round_index % 2 == 0 else args.kinds[::-1]
+    for round_index, order in alternating_rounds(args.kinds, args.rounds):
         for kind in order:
             load_before = os.getloadavg()[0]
             if kind == "floor":
@@ -189,25 +159,24 @@ def main() -> None:
     learn_kinds = [kind for kind in args.kinds if kind != "floor"]
     summary["learn_s_per_1000_episodes"] = {kind: median_range(per_round(kind, "learn_s_per_1000_episodes"))
                                             for kind in learn_kinds}
-    ratios = {}
+    within = {}
     for kind in learn_kinds:
         if kind != "maddpg" and "maddpg" in args.kinds:
-            ratios[f"{kind}_over_maddpg"] = median_range(
-                [a / m for a, m in zip(per_round(kind), per_round("maddpg"))])
-            ratios[f"{kind}_learn_over_maddpg_learn"] = median_range(
-                [a / m for a, m in zip(per_round(kind, "learn_seconds"), per_round("maddpg", "learn_seconds"))])
+            within[f"{kind}_over_maddpg"] = median_range(ratios(per_round(kind), per_round("maddpg")))
+            within[f"{kind}_learn_over_maddpg_learn"] = median_range(
+                ratios(per_round(kind, "learn_seconds"), per_round("maddpg", "learn_seconds")))
         if "floor" in args.kinds:
             # the floor runs --episodes episodes, the others' windows as many: seconds compare directly
-            ratios[f"{kind}_over_floor"] = median_range([k / f for k, f in zip(per_round(kind), per_round("floor"))])
-    summary["ratios_within_round"] = ratios
+            within[f"{kind}_over_floor"] = median_range(ratios(per_round(kind), per_round("floor")))
+    summary["ratios_within_round"] = within
 
     agilerl_rows = [row for row in rows if row["kind"].startswith("agilerl")]
     report = {
         "command": " ".join(["python", "benchmarks/peers/compare.py", *sys.argv[1:]]),
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpu_count": os.cpu_count(), "python": platform.python_version()},
-        "date": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "repo_commit": git_commit(),
-        "versions": {"project": package_versions(("torch", "mpe2", "pettingzoo", "numpy")),
+        "machine": machine_stamp(),
+        "date": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "versions": {"project": {package: package_version(package)
+                                 for package in ("torch", "mpe2", "pettingzoo", "numpy")},
                      "agilerl_venv": agilerl_rows[0]["versions"] if agilerl_rows else None},
         "settings": {"env": args.env, "n_agents": args.n_agents, "max_cycles": args.max_cycles,
                      "env_backend": args.env_backend, "episodes": args.episodes,
@@ -230,12 +199,12 @@ def main() -> None:
     def cell(entry: dict | None, digits: int = 2) -> str:
         if entry is None:
             return ""
-        return f"{entry['median']:.{digits}f} ({entry['min']:.{digits}f}-{entry['max']:.{digits}f})"
+        return f"{entry['median']:.{digits}f} ({entry['low']:.{digits}f}-{entry['high']:.{digits}f})"
 
     for kind in args.kinds:
         print(f"| {kind} | {cell(summary['s_per_1000_episodes'][kind])} "
               f"| {cell(summary['learn_s_per_1000_episodes'].get(kind))} "
-              f"| {cell(ratios.get(f'{kind}_over_floor'))} | {cell(ratios.get(f'{kind}_over_maddpg'))} |")
+              f"| {cell(within.get(f'{kind}_over_floor'))} | {cell(within.get(f'{kind}_over_maddpg'))} |")
     print(f"written {os.path.relpath(path, ROOT)}")
 
 
