@@ -20,6 +20,9 @@ with the same folder, skipping and resuming (docs/cluster.md); `collect` works o
   curves.csv   mean episode return per class over blocks of `--block` episodes, per run
   scalars.csv.gz  the TensorBoard scalars of every run (run, tag, step, value), gzipped
 """
+# (The docstring is `--help`'s text.) The runner is this file: the matrix's runs, list, run on the
+# local backend, collect. The matrix itself is data in benchmarks/experiments.py; the Ray backend is
+# benchmarks/sweep_ray.py.
 
 from __future__ import annotations
 
@@ -30,22 +33,21 @@ import csv
 import ctypes
 import glob
 import gzip
-import hashlib
 import json
-import logging
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
-import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, Callable, NoReturn
+
+if os.path.dirname(os.path.abspath(__file__)) not in sys.path:  # run by path (runpy): its modules lie beside it
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from experiments import EXPERIMENTS, PAPER_EPISODES, chosen_seeds  # noqa: E402
 
 try:
     import fcntl  # the runs' locks; not on Windows, where a sweep folder has no guard against a second sweep
@@ -56,8 +58,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # SWEEP_ROOT moves both folders (the tests use it)
 SWEEP_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "sweeps", "runs")
 RESULTS_DIR = os.path.join(os.environ.get("SWEEP_ROOT", os.path.join(ROOT, "benchmarks")), "results")
-PS_DEFAULT = ["--share-every", "100", "--alpha", "0.95"]
-PAPER_EPISODES = 60000  # the paper's budget per run (--paper-budget)
 
 
 @dataclass(frozen=True)
@@ -83,145 +83,25 @@ class Run:
         return os.path.join(SWEEP_DIR, self.run_id)
 
 
+
+
 def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> dict[str, list[Run]]:
-    """The matrix. `scale` multiplies every episode budget (1.0: the budgets in the README).
-    `paper_budget` gives the paper's experiments and the ablations the paper's 60000 episodes; time_n
-    (a timing, per 1000 episodes) and the gap_* study (whose budgets are its conditions: 10000
-    episodes beside 60000) keep their own."""
+    """The matrix of benchmarks/experiments.py as runs, per experiment. `scale` multiplies every
+    episode budget (1.0: the budgets in the README). `paper_budget` gives the paper's experiments
+    and the ablations the paper's 60000 episodes; time_n (a timing, per 1000 episodes) and the
+    gap_* study (whose budgets are its conditions: 10000 episodes beside 60000) keep their own."""
     def n(episodes: int, own_budget: bool = False) -> int:
         return max(int((PAPER_EPISODES if paper_budget and not own_budget else episodes) * scale), 1)
 
     matrix: dict[str, list[Run]] = {}
-
-    def pair(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
-        runs = matrix.setdefault(name, [])
-        own = name.startswith("gap_")
-        for seed in seeds:
-            runs.append(Run(name, "maddpg.py", tuple(env_args), (), seed, n(episodes, own), "MADDPG", tags))
-            runs.append(Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes, own), "MADDPG-PS",
-                            tags))
-
-    # Fig. 4 and 5: the three scenarios, the paper's sharing classes
-    pair("fig4_spread", ["--env", "simple_spread", "--n-agents", "3"], PS_DEFAULT, 10000, {"n_agents": 3})
-    pair("fig4_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
-         PS_DEFAULT + ["--ps-classes", "adversary"], 5000, {"n_agents": 4})
-    pair("fig4_worldcomm", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
-         PS_DEFAULT + ["--ps-classes", "agent"], 3000, {"n_agents": 6})  # the slowest env: ~120 s/1000 episodes
-    # Figs. 6 and 7: cooperative navigation with N = 2, 4, 5 (N = 3 is fig4_spread)
-    for agents in (2, 4, 5):
-        pair(f"fig67_spread_n{agents}", ["--env", "simple_spread", "--n-agents", str(agents)], PS_DEFAULT, 10000,
-             {"n_agents": agents})
-    # Beyond the paper: time for N up to 10, one seed, a short budget (time per 1000 episodes only)
-    for agents in (2, 3, 4, 5, 6, 8, 10):
-        runs = matrix.setdefault("time_n", [])
-        env_args = ("--env", "simple_spread", "--n-agents", str(agents))
-        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS")):
-            runs.append(Run("time_n", script, env_args, extra + ("--learning-starts", "1024"), seeds[0],
-                            n(1000, own_budget=True), label, {"n_agents": agents}))
-    # Beyond the paper: a small ablation of the sharing flags on simple_spread N=3 (return), 3000
-    # episodes (3/10 of fig4_spread, to fit the budget), against the defaults at the same budget;
-    # MADDPG's reference is fig4_spread's MADDPG over the same episodes (its runs do not depend on
-    # the budget, unlike MADDPG-PS's linear schedule)
-    ablation = [
-        list(PS_DEFAULT),
-        # a constant interval: with the default linear schedule both would end at 50 steps
-        ["--share-every", "1000", "--alpha", "0.95", "--share-schedule", "constant"],
-        ["--share-every", "100", "--alpha", "0.5"],
-        ["--share-every", "100", "--alpha", "1.0"],
-        [*PS_DEFAULT, "--share-nets", "actor"],
-        [*PS_DEFAULT, "--share-nets", "target_actor", "target_critic"],
-        [*PS_DEFAULT, "--share-noise", "0.01"],
-        [*PS_DEFAULT, "--share-schedule", "constant"],
-    ]
-    # seed by seed, so that a sweep stopped part way has every configuration at the same seeds
-    for seed in seeds[:3]:
-        for flags in ablation:
-            runs = matrix.setdefault("ablation", [])
-            changed = flags[len(PS_DEFAULT):] if flags[:len(PS_DEFAULT)] == PS_DEFAULT else flags
-            label = "MADDPG-PS " + (" ".join(changed) if changed else "defaults")
-            runs.append(Run("ablation", "maddpg_ps.py", ("--env", "simple_spread", "--n-agents", "3"), tuple(flags),
-                            seed, n(3000), label, {"n_agents": 3}))
-    # Issue 13, "does MADDPG-PS lose nothing?": the reproduction's departures from the paper removed
-    # (the original's shared reward, the schedule with its remainder carried, the paper's budget),
-    # and the candidate causes of the gap, each MADDPG-PS against MADDPG with the same options.
-    # Where an option does not change MADDPG (it is MADDPG-PS's own), MADDPG's reference is another
-    # experiment's runs (stats.py, GAP_CONDITIONS): gap_spread_schedule's, of the same code and session,
-    # and for chasing fig4_worldcomm's (older code on the PettingZoo backend: returns only, no time).
-    # The published experiments above keep their run ids, but their MADDPG-PS runs were made with the
-    # share remainder dropped (before issue 13): run again, they give the carried schedule's results.
-    spread3 = ["--env", "simple_spread", "--n-agents", "3"]
-    pair("gap_spread60k_team", [*spread3, "--reward", "team"], PS_DEFAULT, 60000, {"n_agents": 3})
-    pair("gap_spread_team", [*spread3, "--reward", "team"], PS_DEFAULT, 10000, {"n_agents": 3})
-    pair("gap_spread_agentid", [*spread3, "--agent-id"], PS_DEFAULT, 10000, {"n_agents": 3})
-    pair("gap_spread_n5_team", ["--env", "simple_spread", "--n-agents", "5", "--reward", "team"], PS_DEFAULT, 10000,
-         {"n_agents": 5})
-
-    def ps_only(name: str, env_args: list[str], ps_extra: list[str], episodes: int, tags: dict) -> None:
-        matrix[name] = [Run(name, "maddpg_ps.py", tuple(env_args), tuple(ps_extra), seed, n(episodes, own_budget=True),
-                            "MADDPG-PS", tags) for seed in seeds]
-
-    # the carried remainder alone; its MADDPG runs are also the same-session reference (time, and
-    # returns.csv's elapsed seconds) of the MADDPG-PS-only options below
-    pair("gap_spread_schedule", spread3, PS_DEFAULT, 10000, {"n_agents": 3})
-    ps_only("gap_spread_train33", spread3, [*PS_DEFAULT, "--train-every", "33"], 10000, {"n_agents": 3})
-    ps_only("gap_spread_optstate", spread3, [*PS_DEFAULT, "--share-optimizer-state"], 10000, {"n_agents": 3})
-    # the best remedy at 10000 episodes, at the paper's budget and reward; on the PettingZoo backend,
-    # as gap_spread60k_team ran (its MADDPG runs are the reference)
-    ps_only("gap_spread60k_team_optstate", [*spread3, "--reward", "team", "--env-backend", "pettingzoo"],
-            [*PS_DEFAULT, "--share-optimizer-state"], 60000, {"n_agents": 3})
-    # chasing with aligned critics, on the constant schedule: fig4_worldcomm's MADDPG-PS ran the
-    # schedule before the carried remainder, which shared exactly as the constant one for 99% of it
-    ps_only("gap_worldcomm_aligned", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4"],
-            [*PS_DEFAULT, "--ps-classes", "agent", "--share-schedule", "constant", "--critic-slots", "aligned"], 3000,
-            {"n_agents": 6})
-    # The schedule with its remainder carried (issue 13.2): the ablation's schedule rows again,
-    # at the ablation's budget; the linear default now ramps from one share per evolution to two
-    for seed in seeds[:3]:
-        for flags, label in ((PS_DEFAULT, "linear 100->50, remainder carried"),
-                             (["--share-every", "75", "--alpha", "0.95", "--share-schedule", "constant"], "constant 75"),
-                             (["--share-every", "50", "--alpha", "0.95", "--share-schedule", "constant"], "constant 50")):
-            matrix.setdefault("ablation_schedule", []).append(
-                Run("ablation_schedule", "maddpg_ps.py", tuple(spread3), tuple(flags), seed, n(3000),
-                    f"MADDPG-PS {label}", {"n_agents": 3}))
-    # The remedy on the paper's whole matrix: MADDPG-PS with receivers taking the sender's Adam
-    # moments (--share-optimizer-state, I6's other reading) against MADDPG, each experiment with its
-    # own MADDPG runs of the same code, the two of a seed run side by side (the runs of a seed are
-    # adjacent, so that two jobs run them at the same time). Chasing tries the remedy, the aligned
-    # critics (I8) and both. The paper's budget: 60000 episodes, shared reward, N=3, six seeds.
-    remedy = [*PS_DEFAULT, "--share-optimizer-state"]
-    for agents in (2, 3, 4, 5):
-        pair(f"remedy_spread_n{agents}", ["--env", "simple_spread", "--n-agents", str(agents)], remedy, 10000,
-             {"n_agents": agents})
-    pair("remedy_tag", ["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"],
-         [*remedy, "--ps-classes", "adversary"], 5000, {"n_agents": 4})
-    worldcomm = ("--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4")
-    for seed in seeds:
-        runs = matrix.setdefault("remedy_worldcomm", [])
-        runs.append(Run("remedy_worldcomm", "maddpg.py", worldcomm, (), seed, n(3000), "MADDPG", {"n_agents": 6}))
-        for extra, label in ((["--share-optimizer-state"], "MADDPG-PS --share-optimizer-state"),
-                             (["--critic-slots", "aligned"], "MADDPG-PS --critic-slots aligned"),
-                             (["--share-optimizer-state", "--critic-slots", "aligned"], "MADDPG-PS both")):
-            runs.append(Run("remedy_worldcomm", "maddpg_ps.py", worldcomm, (*PS_DEFAULT, "--ps-classes", "agent", *extra),
-                            seed, n(3000), label, {"n_agents": 6}))
-    # at least the paper's six seeds: --seeds, and after them the next ones
-    paper_seeds = (seeds + list(range(max(seeds) + 1, max(seeds) + 7)))[:max(len(seeds), 6)]
-    for seed in paper_seeds:
-        runs = matrix.setdefault("remedy_spread60k_team", [])
-        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(remedy), "MADDPG-PS")):
-            runs.append(Run("remedy_spread60k_team", script, (*spread3, "--reward", "team"), extra, seed,
-                            max(int(60000 * scale), 1), label, {"n_agents": 3}))
-    # Why the optimizer state matters: MADDPG, MADDPG-PS and MADDPG-PS with the remedy, each logging
-    # the optimizer diagnostics (each network's step, the cosine between Adam's first moment and the
-    # gradient it applies, MADDPG-PS's staleness) every 5 policy evolutions; collect with --scalars
-    for seed in seeds[:3]:
-        for script, extra, label in (("maddpg.py", (), "MADDPG"), ("maddpg_ps.py", tuple(PS_DEFAULT), "MADDPG-PS"),
-                                     ("maddpg_ps.py", tuple(remedy), "MADDPG-PS --share-optimizer-state")):
-            matrix.setdefault("mechanism_spread", []).append(
-                Run("mechanism_spread", script, tuple(spread3), (*extra, "--log-every", "500"), seed, n(3000), label,
-                    {"n_agents": 3}))
+    for spec in EXPERIMENTS:
+        runs = matrix[spec["name"]] = []
+        for seed in chosen_seeds(spec.get("seeds", "all"), seeds):
+            for variant in spec["runs"]:
+                runs.append(Run(spec["name"], variant["script"], tuple(variant.get("env", spec.get("env"))),
+                                tuple(variant["flags"]), seed, n(spec["episodes"], spec.get("own_budget", False)),
+                                variant["label"], {"n_agents": variant.get("n_agents", spec.get("n_agents"))}))
     return matrix
-
-
 # The committed timings, not RESULTS_DIR's: SWEEP_ROOT moves the results (the tests' tiny runs)
 # but the estimate should stay the one measured on the project's machine.
 TIMINGS = os.path.join(ROOT, "benchmarks", "results", "runs.csv")
@@ -596,240 +476,6 @@ def status_or_failed(run: Run) -> str:
         return "failed"
 
 
-# ------------------------------------------------------------------------------ the Ray backend
-# Each run is one Ray task of one CPU, scheduled across the cluster; the task runs execute() on its
-# worker's node, as the local backend runs it here. docs/cluster.md says how to start a cluster.
-RAY_MISSING = "error: --backend ray needs Ray: pip install -r requirements-cluster.txt"
-RAY_RETRIES = 3  # further attempts of a run whose worker or node is lost, or whose process is killed
-PROGRESS_SECONDS = 300  # a progress line at least this often; also whenever a count changes
-
-
-class RunLost(Exception):
-    """A run stopped by a signal that its task did not send (the OOM killer, a kill, a preempted
-    node's SIGTERM). Ray retries the task (retry_exceptions), and the retry resumes the run from
-    its checkpoint, as it does for a lost worker or node."""
-
-
-class Board:
-    """A Ray actor: the runs that a worker has started, for the driver's count of running runs
-    (plain Ray has no task-state API without its dashboard)."""
-
-    def __init__(self) -> None:
-        self.started: dict[str, str] = {}
-
-    def start(self, run_id: str, node: str) -> None:
-        self.started[run_id] = node
-
-    def snapshot(self) -> dict[str, str]:
-        return dict(self.started)
-
-
-def node_sweep_dir(node_dir: str | None, sweep_dir: str) -> str:
-    """Where a node that does not see the driver's sweep folder keeps its runs: one folder per
-    driver folder, so that two sweeps' runs never mix, under --node-dir or the node's temp folder."""
-    digest = hashlib.sha256(sweep_dir.encode()).hexdigest()[:12]
-    return os.path.join(node_dir or os.path.join(tempfile.gettempdir(), "maddpg-sweep"), digest, "runs")
-
-
-def ray_task(job: dict) -> dict:
-    """One run, on a Ray worker. Where the worker sees the driver's sweep folder (its token file),
-    the run lives there, as with the local backend, and a retry on any node resumes it. Elsewhere
-    it lives in a node-local folder, and the result carries its small files (all but checkpoint.pt)
-    for the driver to write into its own folder; its checkpoints then stay on that node."""
-    global SWEEP_DIR  # this worker's: each task sets it, and a worker runs one task at a time
-    shared = os.path.exists(os.path.join(job["sweep_dir"], job["token"]))
-    SWEEP_DIR = job["sweep_dir"] if shared else node_sweep_dir(job["node_dir"], job["sweep_dir"])
-    run = Run(**job["run"])
-    node = socket.gethostname()
-    if job["board"] is not None:
-        job["board"].start.remote(run.run_id, node)  # not awaited: a lost board costs only the count
-    adopt(run, owner=True)  # an earlier attempt's folder, still under the scripts' name
-    code, seconds = 0, 0.0
-    if status(run) != "finished":  # finished (its result lost with an earlier driver): only its files
-        _, code, seconds = execute(run, job["checkpoint_every"], isolated=True, numerics=job["numerics"])
-    if code is None:  # another process holds the run's lock (a second sweep): a retry may find it free
-        raise RunLost(f"{run.run_id} is run by another process on {node}")
-    if code < 0 or code > 128:  # the scripts exit 0, 1, 2 or 128 + a signal; < 0: killed
-        raise RunLost(f"{run.run_id} stopped by a signal (exit {code}) on {node}")
-    result = {"code": code, "seconds": seconds, "node": node, "shared": shared}
-    if not shared:
-        result["files"] = run_files(run)
-    return result
-
-
-def run_files(run: Run) -> dict[str, bytes]:
-    """A run's small files, by name: all but checkpoint.pt (with its buffer, up to about 0.5 GB) and
-    temporaries; its log under the key "../<run id>.log", where the local backend keeps it."""
-    files = {}
-    if os.path.isdir(run.run_dir):
-        for name in sorted(os.listdir(run.run_dir)):
-            path = os.path.join(run.run_dir, name)
-            if os.path.isfile(path) and name != "checkpoint.pt" and ".tmp" not in name:
-                with open(path, "rb") as f:
-                    files[name] = f.read()
-    log = os.path.join(SWEEP_DIR, f"{run.run_id}.log")
-    if os.path.exists(log):
-        with open(log, "rb") as f:
-            files[f"../{run.run_id}.log"] = f.read()
-    return files
-
-
-def write_back(run: Run, files: dict[str, bytes]) -> None:
-    """A node-local run's files into SWEEP_DIR/<run id>/, as the local backend leaves them, each
-    whole (temporary name, then rename) and summary.json last: status() never reads a finished
-    summary beside a missing returns.csv."""
-    os.makedirs(run.run_dir, exist_ok=True)
-    allowed = {f"../{run.run_id}.log"}
-    for name in sorted(files, key=lambda name: name == "summary.json"):
-        if name not in allowed and os.path.basename(name) != name:
-            continue  # only the run's own files, never a path elsewhere
-        path = os.path.normpath(os.path.join(run.run_dir, name))
-        with open(f"{path}.tmp{os.getpid()}", "wb") as f:
-            f.write(files[name])
-        os.replace(f"{path}.tmp{os.getpid()}", path)
-
-
-def say(text: str) -> None:
-    """A progress line; dropped where the terminal is gone (SIGHUP), which must not stop the sweep."""
-    with contextlib.suppress(OSError):
-        print(text, flush=True)
-
-
-def ray_error_line(error: BaseException) -> str:
-    """The one line that says why a task failed: a RayTaskError's last line is the exception."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    return lines[-1] if lines else type(error).__name__
-
-
-def cmd_run_ray(args: argparse.Namespace, selected: list[Run]) -> None:
-    import ray
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
-    # The task, its exception and the board by the module's name, not __main__'s: a worker imports
-    # them from benchmarks/, which Ray puts on every worker's path (the driver script's folder; the
-    # repository must be at the same path on every node), instead of unpickling copies
-    import sweep
-
-    todo = [r for r in selected if status_or_failed(r) != "finished"]
-    if not todo:  # no cluster to start or join for nothing
-        say(f"{len(selected)} runs, {len(selected)} already finished, 0 to run")
-        return
-    try:
-        if args.address is None:  # "local": a new Ray on this machine, even if one is running here
-            ray.init(address="local", num_cpus=args.jobs or os.cpu_count() or 1, include_dashboard=False,
-                     log_to_driver=False, logging_level=logging.WARNING)
-        else:
-            ray.init(address=args.address, log_to_driver=False, logging_level=logging.WARNING)
-    except (ConnectionError, RuntimeError, ValueError) as error:
-        fail(f"--address {args.address}: no Ray cluster there ({ray_error_line(error)}); start one with "
-             "`ray start --head` (docs/cluster.md)")
-    except KeyboardInterrupt:  # Ray retries an unreachable address for minutes
-        say("stopped before any run started")
-        sys.exit(130)
-    # a terminal's Ctrl-C reaches the driver only (Ray's processes ignore it; workers have their own
-    # process group); SIGTERM and SIGHUP stop the sweep as Ctrl-C does (Ray's SIGTERM handler would exit)
-    for signum in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(signum, signal.default_int_handler)
-    nodes = [node for node in ray.nodes() if node.get("Alive")]
-    cpus = int(ray.cluster_resources().get("CPU", 0))
-    # with an address, --jobs caps the runs in flight (a shared cluster); else Ray fills every CPU
-    window = args.jobs if args.address is not None and args.jobs else len(todo)
-    say(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, on Ray: {cpus} CPUs "
-        f"on {len(nodes)} node{'s' if len(nodes) != 1 else ''}"
-        + (f", {window} at a time" if window < len(todo) else ""))
-    say(todo_estimate(todo))
-    os.makedirs(SWEEP_DIR, exist_ok=True)
-    token = f".ray-{uuid.uuid4().hex}"  # a worker that sees this file sees the driver's sweep folder
-    with open(os.path.join(SWEEP_DIR, token), "w") as f:
-        f.write(f"written by the sweep driver on {socket.gethostname()}, pid {os.getpid()}\n")
-    task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=[sweep.RunLost])(sweep.ray_task)
-    # the board on the driver's node (soft): it lives and dies with the sweep, not with a worker node
-    board = ray.remote(num_cpus=0)(sweep.Board).options(scheduling_strategy=NodeAffinitySchedulingStrategy(
-        ray.get_runtime_context().get_node_id(), soft=True)).remote()
-    queue, refs = list(todo), {}
-    done: list[Run] = []
-    failed: list[Run] = []
-    start, last_line, last_counts = time.time(), 0.0, None
-
-    def submit() -> None:
-        while queue and len(refs) < window:
-            run = queue.pop(0)
-            job = {"run": {f.name: getattr(run, f.name) for f in fields(run)},  # plain data: no class to unpickle
-                   "checkpoint_every": args.checkpoint_every, "numerics": args.numerics, "sweep_dir": SWEEP_DIR,
-                   "token": token, "node_dir": args.node_dir, "board": board}
-            refs[task.remote(job)] = run
-
-    def counts() -> tuple[int, int, int, int]:
-        try:
-            started = ray.get(board.snapshot.remote(), timeout=10)
-        except Exception:  # a lost board: count nothing as running rather than stop the sweep
-            started = {}
-        in_flight = {run.run_id for run in refs.values()}
-        running = len(in_flight & set(started))
-        return len(done), running, len(failed), len(todo) - len(done) - len(failed) - running
-
-    def progress(now: tuple[int, int, int, int] | None = None) -> str:
-        ended = len(done) + len(failed)
-        left = (time.time() - start) / ended * (len(todo) - ended) if ended else None
-        return ("done {}, running {}, failed {}, pending {}".format(*(now or counts()))
-                + (f", about {left / 60:.0f} min left" if left is not None else ""))
-
-    def finish(ref: Any) -> None:
-        run = refs.pop(ref)
-        try:
-            result = ray.get(ref)
-        except ray.exceptions.TaskCancelledError:
-            return  # stopped on the driver's Ctrl-C: its checkpoint continues it
-        except ray.exceptions.RayError as error:  # retries spent, a lost node without retries left, ...
-            failed.append(run)
-            say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: failed: {ray_error_line(error)}; {progress()}")
-            return
-        if not result["shared"]:
-            write_back(run, result["files"])
-        state = status_or_failed(run)
-        (done if state == "finished" else failed).append(run)
-        say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: {state} (exit {result['code']}) in "
-            f"{result['seconds'] / 60:.1f} min on {result['node']}; {progress()}")
-
-    try:
-        try:
-            submit()
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1, timeout=10)
-                for ref in ready:
-                    finish(ref)
-                submit()
-                now = counts()
-                # a finished run's line has the counts; else a line when they change, or now and then
-                if not ready and (now != last_counts or time.time() - last_line > PROGRESS_SECONDS):
-                    say(progress(now))
-                if ready or now != last_counts or time.time() - last_line > PROGRESS_SECONDS:
-                    last_counts, last_line = now, time.time()
-        except KeyboardInterrupt:
-            say("stopping: each running run checkpoints and stops, and no other starts; the same command continues "
-                "them (Ctrl-C again: stop at once, losing what each did since its last checkpoint)")
-            queue.clear()
-            for ref in refs:
-                ray.cancel(ref)  # not force: the task gets KeyboardInterrupt and passes it to its run
-            try:
-                while refs:
-                    ready, _ = ray.wait(list(refs), num_returns=1, timeout=10)
-                    for ref in ready:
-                        finish(ref)
-            except KeyboardInterrupt:
-                pass
-            left = len(todo) - len(done) - len(failed)
-            say(f"stopped: {len(done)} finished, {len(failed)} failed; {left} to continue with the same command")
-            sys.exit(130)
-        say(f"{len(done)} finished, {len(failed)} failed" + (" (`list` says why; the same command runs the failed ones "
-            f"again; their logs: {SWEEP_DIR}/<run id>.log)" if failed else ""))
-        if failed:
-            sys.exit(1)
-    finally:
-        with contextlib.suppress(OSError):
-            os.remove(os.path.join(SWEEP_DIR, token))
-        ray.shutdown()
-
 
 def fail(message: str) -> NoReturn:
     """Bad input: one line naming the problem, exit status 2, no traceback."""
@@ -1048,10 +694,12 @@ def main() -> None:
     if args.jobs is not None and args.jobs < 1:
         fail(f"--jobs must be >= 1, got {args.jobs}")
     if args.backend == "ray" and args.action == "run":
+        import sweep_ray  # the Ray backend (which imports Ray only to run on it)
+
         try:
             import ray  # noqa: F401
         except ImportError:
-            print(RAY_MISSING, file=sys.stderr)
+            print(sweep_ray.RAY_MISSING, file=sys.stderr)
             sys.exit(2)
     seeds = args.seeds or ([1, 2, 3, 4, 5, 6] if args.paper_budget else [1, 2, 3, 4, 5])
     matrix = experiments(seeds, args.scale, args.paper_budget)
@@ -1066,14 +714,31 @@ def main() -> None:
         print("\n".join(lines))
         print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses) if state != "finished"])))
     elif args.action == "run" and args.backend == "ray":
-        cmd_run_ray(args, selected)
+        sweep_ray.cmd_run_ray(args, selected)
     elif args.action == "run":
         args.jobs = args.jobs or os.cpu_count() or 1
         cmd_run(args, selected)
     else:
         cmd_collect(args, selected)
 
+# The Ray backend's names, as they were when it lived here (sweep.ray_task, sweep.write_back, ...):
+# looked up in sweep_ray.py on first use, since sweep_ray imports this module.
+RAY_NAMES = ("RAY_MISSING", "RAY_RETRIES", "PROGRESS_SECONDS", "RunLost", "Board", "node_sweep_dir", "ray_task",
+             "run_files", "write_back", "say", "ray_error_line", "cmd_run_ray")
+
+
+def __getattr__(name: str) -> Any:
+    if name in RAY_NAMES:
+        import sweep_ray
+
+        return getattr(sweep_ray, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 if __name__ == "__main__":
+    # one module for the runner, whether run as a script or imported (by sweep_ray.py): the Ray
+    # backend then reads and sets this process's SWEEP_DIR, not a second copy's
+    sys.modules.setdefault("sweep", sys.modules[__name__])
     try:
         main()
     except BrokenPipeError:  # `sweep.py list | head`: the reader has gone, which is no error of ours
