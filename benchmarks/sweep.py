@@ -48,6 +48,7 @@ from typing import Any, Callable, NoReturn
 if os.path.dirname(os.path.abspath(__file__)) not in sys.path:  # run by path (runpy): its modules lie beside it
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from experiments import EXPERIMENTS, PAPER_EPISODES, chosen_seeds  # noqa: E402
+from timing import one_thread_env  # noqa: E402
 
 try:
     import fcntl  # the runs' locks; not on Windows, where a sweep folder has no guard against a second sweep
@@ -291,8 +292,9 @@ def numerics_caps() -> list[str]:
 def run_environment() -> dict[str, str]:
     """A run's environment: one thread, and no numerics cap inherited from the driver's or a
     worker's shell, so that the run's --numerics alone decides its floats and every node of a
-    cluster, whatever its CPU, computes the same ones (docs/running.md, "Reproducibility")."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cluster, whatever its CPU, computes the same ones (docs/running.md, "Reproducibility"). The
+    threads are benchmarks/timing.py's, as every timed run's."""
+    env = one_thread_env()
     for name in numerics_caps():
         env.pop(name, None)
     return env
