@@ -1,5 +1,5 @@
 """benchmarks/peers: the window arithmetic and the renaming wrapper (project Python), and a short
-AgileRL run where its virtual environment exists (AGILERL_PYTHON, default /work/venv-agilerl)."""
+AgileRL run where its virtual environment exists (AGILERL_PYTHON, default .venv-agilerl in the checkout)."""
 
 import json
 import os
@@ -17,7 +17,7 @@ import compare  # noqa: E402
 
 import mpe_utils  # noqa: E402
 
-AGILERL_PYTHON = os.environ.get("AGILERL_PYTHON", "/work/venv-agilerl/bin/python")
+AGILERL_PYTHON = compare.AGILERL_PYTHON  # $AGILERL_PYTHON, else <checkout>/.venv-agilerl/bin/python
 
 
 def test_evolutions_in_the_window_match_maddpg_py():
@@ -55,3 +55,12 @@ def test_agilerl_run_learns_in_its_window(tmp_path):  # tmp_path: conftest marks
     # learn calls at steps 101 and 201 (AgileRL checks idx_step % 100 before counting the step): 101 only
     assert result["learn_calls"] == 1 and result["first_learn_at_env_step"] == 101
     assert result["networks"] == "per agent"
+
+
+def test_missing_agilerl_python_is_one_line(tmp_path):
+    missing = str(tmp_path / "no-venv" / "bin" / "python")
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],
+                         capture_output=True, text=True, timeout=60, env={**os.environ, "AGILERL_PYTHON": missing})
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr == (f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
+                          "benchmarks/peers/README.md makes the venv)\n")

@@ -3,7 +3,7 @@
 Run it with the Python of the AgileRL virtual environment (benchmarks/peers/README.md), never the
 project's: agilerl 2.58 needs pettingzoo<1.27 and brings its own dependencies.
 
-    /work/venv-agilerl/bin/python benchmarks/peers/agilerl_maddpg.py --episodes 1000
+    .venv-agilerl/bin/python benchmarks/peers/agilerl_maddpg.py --episodes 1000   # or $AGILERL_PYTHON
 
 What it runs is AgileRL's own single-agent-population path without evolution: one MADDPG object,
 AgileRL's ReplayBuffer, Sampler, MultiAgentTransition and PzDummyVecEnv, and the inner loop of

@@ -2,8 +2,9 @@
 
 Two Pythons: this driver, the env floor and maddpg.py run with the project's Python
 (`--project-python`, default: the one running this script); AgileRL runs with its own virtual
-environment's Python (`--agilerl-python`, default /work/venv-agilerl/bin/python; see
-benchmarks/peers/README.md for installing it), because agilerl 2.58 needs pettingzoo<1.27.
+environment's Python (`--agilerl-python`, default $AGILERL_PYTHON, else .venv-agilerl/bin/python in
+this checkout; see benchmarks/peers/README.md for installing it), because agilerl 2.58 needs
+pettingzoo<1.27.
 
     python benchmarks/peers/compare.py --rounds 3 --episodes 1000
 
@@ -47,6 +48,8 @@ from timing import (alternating_rounds, machine_stamp, median_range, one_thread_
                     package_version, ratios)
 
 KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped")
+# the AgileRL venv's python: $AGILERL_PYTHON, else the venv benchmarks/peers/README.md makes in the checkout
+AGILERL_PYTHON = os.environ.get("AGILERL_PYTHON") or os.path.join(ROOT, ".venv-agilerl", "bin", "python")
 
 
 def run_floor(args: argparse.Namespace) -> dict:
@@ -124,8 +127,9 @@ def main() -> None:
     parser.add_argument("--kinds", nargs="+", default=["floor", "maddpg", "agilerl"], choices=KINDS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--project-python", default=sys.executable, help="runs the floor and maddpg.py")
-    parser.add_argument("--agilerl-python", default="/work/venv-agilerl/bin/python",
-                        help="the AgileRL venv's python (benchmarks/peers/requirements.txt)")
+    parser.add_argument("--agilerl-python", default=AGILERL_PYTHON,
+                        help="the AgileRL venv's python (benchmarks/peers/requirements.txt; default: $AGILERL_PYTHON, "
+                             "else .venv-agilerl/bin/python in this checkout)")
     parser.add_argument("--tag", default=None, help="results file: benchmarks/peers/results/agilerl_<tag>.json")
     args = parser.parse_args()
     if args.env != "simple_spread":
@@ -133,7 +137,9 @@ def main() -> None:
     if args.warmup_episodes is None:
         args.warmup_episodes = -(-args.learning_starts // args.max_cycles)
     if any(kind.startswith("agilerl") for kind in args.kinds) and not os.path.exists(args.agilerl_python):
-        parser.error(f"--agilerl-python {args.agilerl_python} does not exist; see benchmarks/peers/README.md")
+        print(f"error: no AgileRL python at {args.agilerl_python} (--agilerl-python or AGILERL_PYTHON; "
+              "benchmarks/peers/README.md makes the venv)", file=sys.stderr)
+        sys.exit(2)
 
     rows = []
     started = time.strftime("%Y-%m-%d %H:%M:%S")
