@@ -15,7 +15,7 @@ import assign  # noqa: E402
 
 ASSIGN = [sys.executable, os.path.join(ROOT, "classroom", "assign.py")]
 # the kit grades copies in many processes: its own mark, which .ci/run runs after the default suite
-pytestmark = pytest.mark.kit
+pytestmark = [pytest.mark.kit, pytest.mark.slow]
 
 
 def kit(*args, timeout=900, env=None):

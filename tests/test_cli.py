@@ -11,6 +11,7 @@ import torch
 
 from helpers import ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 
+pytestmark = pytest.mark.slow
 SUMMARY_KEYS = {"args", "episodes", "env_steps", "wall_seconds", "seconds_per_1000_episodes",
                 "policy_evolution_seconds", "final_return_per_agent", "final_return_per_class", "status"}
 

@@ -18,6 +18,8 @@ import torch
 
 from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, summary_of
 
+pytestmark = pytest.mark.slow
+
 
 def final_state(run_dir):
     checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)

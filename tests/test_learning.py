@@ -9,6 +9,7 @@ import pytest
 import mpe_utils
 from helpers import SCRIPTS, only_run_dir, run, summary_of
 
+pytestmark = pytest.mark.slow
 EVAL_EPISODES = 100
 # Faster than the defaults so that the test takes ~40 s: updates every 25 steps on 256 samples.
 # MADDPG-PS updates one agent of the three per policy evolution, so it gets 1500 episodes.

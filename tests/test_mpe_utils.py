@@ -6,6 +6,8 @@ import pytest
 import mpe_utils
 from mpe_utils import ConfigError
 
+pytestmark = pytest.mark.unit
+
 
 def classes_and_specs(env_id, **counts):
     env = mpe_utils.make_env(env_id, counts)

@@ -20,6 +20,7 @@ import mpe_utils  # noqa: E402
 AGILERL_PYTHON = compare.AGILERL_PYTHON  # $AGILERL_PYTHON, else <checkout>/.venv-agilerl/bin/python
 
 
+@pytest.mark.unit
 def test_evolutions_in_the_window_match_maddpg_py():
     # maddpg.py evolves at steps 25600, 25700, ...: the first is the warm-up's last step
     assert compare.evolutions_between(1, 25600, 25600, 100) == 1
@@ -29,6 +30,7 @@ def test_evolutions_in_the_window_match_maddpg_py():
     assert compare.evolutions_between(1, 500, 1024, 100) == 0
 
 
+@pytest.mark.unit
 def test_renamed_agents_only_change_the_keys():
     plain = mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25)
     renamed = agilerl_maddpg.RenamedAgents(mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25),
@@ -45,7 +47,8 @@ def test_renamed_agents_only_change_the_keys():
 
 
 @pytest.mark.skipif(not os.path.exists(AGILERL_PYTHON), reason=f"no AgileRL venv at {AGILERL_PYTHON}")
-def test_agilerl_run_learns_in_its_window(tmp_path):  # tmp_path: conftest marks it slow
+@pytest.mark.slow
+def test_agilerl_run_learns_in_its_window(tmp_path):
     out = subprocess.run([AGILERL_PYTHON, os.path.join(ROOT, "benchmarks", "peers", "agilerl_maddpg.py"),
                           "--episodes", "4", "--learning-starts", "100", "--batch-size", "32"],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -57,6 +60,7 @@ def test_agilerl_run_learns_in_its_window(tmp_path):  # tmp_path: conftest marks
     assert result["networks"] == "per agent"
 
 
+@pytest.mark.unit
 def test_missing_agilerl_python_is_one_line(tmp_path):
     missing = str(tmp_path / "no-venv" / "bin" / "python")
     out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],

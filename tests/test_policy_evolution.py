@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+pytestmark = pytest.mark.unit
 OBS, ACT = 4, 5
 
 

@@ -31,6 +31,7 @@ def snapshot(networks):
     return {kind: [flat(m) for m in nets] for kind, nets in networks.items()}
 
 
+@pytest.mark.unit
 def test_alpha_one_copies_within_the_class_only():
     networks = make_networks()
     before = snapshot(networks)
@@ -43,6 +44,7 @@ def test_alpha_one_copies_within_the_class_only():
         assert torch.equal(after[kind][3], before[kind][3])  # never across classes
 
 
+@pytest.mark.unit
 def test_alpha_zero_changes_nothing():
     networks = make_networks()
     before = snapshot(networks)
@@ -51,6 +53,7 @@ def test_alpha_zero_changes_nothing():
     assert all(torch.equal(a, b) for kind in KINDS for a, b in zip(before[kind], after[kind]))
 
 
+@pytest.mark.unit
 def test_soft_sharing_hand_values():
     networks = make_networks(n=2)
     before = snapshot(networks)
@@ -59,6 +62,7 @@ def test_soft_sharing_hand_values():
     assert torch.allclose(flat(networks["critic"][1]), expected, atol=1e-7)
 
 
+@pytest.mark.unit
 def test_fast_sharing_equals_the_plain_one():
     for share_nets, alpha, source in ((KINDS, 0.95, 2), (("actor", "target_critic"), 0.5, 0), (KINDS, 1.0, 3)):
         plain, fast = make_networks(n=4, seed=1), make_networks(n=4, seed=1)
@@ -81,6 +85,7 @@ def test_fast_sharing_equals_the_plain_one():
     assert all(torch.equal(a, b) for a, b in zip(snapshot(plain)["critic"], snapshot(fast)["critic"]))
 
 
+@pytest.mark.unit
 def test_share_nets_actor_leaves_the_critics_alone():
     networks = make_networks()
     before = snapshot(networks)
@@ -91,6 +96,7 @@ def test_share_nets_actor_leaves_the_critics_alone():
         assert all(torch.equal(a, b) for a, b in zip(before[kind], after[kind]))
 
 
+@pytest.mark.unit
 def test_share_noise_is_added_to_what_each_agent_receives():
     networks = make_networks(n=3)
     before = snapshot(networks)
@@ -103,6 +109,7 @@ def test_share_noise_is_added_to_what_each_agent_receives():
     assert not torch.equal(received[0], received[1])  # each receiver its own noise
 
 
+@pytest.mark.unit
 def test_share_interval_schedule():
     assert maddpg_ps.share_interval(0.7, 100, 1000, "constant", 1.0) == 100
     assert maddpg_ps.share_interval(0.0, 100, 1000, "linear", 1.0) == 100
@@ -113,6 +120,7 @@ def test_share_interval_schedule():
     assert maddpg_ps.share_interval(0.5, 1000, 100, "linear", 1.0) == 550  # the other reading: shrinking
 
 
+@pytest.mark.unit
 def test_mean_pairwise_distance():
     a, b, c = torch.nn.Linear(1, 1), torch.nn.Linear(1, 1), torch.nn.Linear(1, 1)
     with torch.no_grad():
@@ -121,6 +129,7 @@ def test_mean_pairwise_distance():
     assert maddpg_ps.mean_pairwise_distance([a, b, c]) == pytest.approx((5 + 0 + 5) / 3)
 
 
+@pytest.mark.unit
 def test_resolve_ps_classes():
     classes = {"adversary": [0, 1, 2], "agent": [3]}
     assert maddpg_ps.resolve_ps_classes(None, classes, "simple_tag") == ["adversary", "agent"]
@@ -145,6 +154,7 @@ def assert_same_networks(a, b):
     ["--env", "simple_push"],  # every class has a single agent
     ["--env", "simple_spread", "--ps-classes", "none"],  # no class shares
 ])
+@pytest.mark.slow
 def test_equals_maddpg_when_nothing_is_shared(env_args, tmp_path):
     common = [*SHORT, "--save-model", "--seed", "2"]
     maddpg = run("maddpg.py", *[a for a in env_args if a not in ("--ps-classes", "none")], *common, output_dir=tmp_path / "m")
@@ -156,6 +166,7 @@ def test_equals_maddpg_when_nothing_is_shared(env_args, tmp_path):
     assert_same_networks(checkpoint_m, checkpoint_p)
 
 
+@pytest.mark.slow
 def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
     # one policy evolution (at step 200), alpha 0 so that sharing changes nothing
     one = ["--total-episodes", "8", "--batch-size", "64", "--train-every", "200", "--alpha", "0", "--save-model",
@@ -169,6 +180,7 @@ def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
         assert sum(changed) == 1, (kind, changed)
 
 
+@pytest.mark.slow
 def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
     result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
                  "--ps-classes", "adversary", "--save-model", output_dir=tmp_path / "all")
@@ -186,6 +198,7 @@ def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
     assert not all(torch.equal(critics[0][k], critics[1][k]) for k in critics[0])
 
 
+@pytest.mark.slow
 def test_main_command_runs_and_reports_sharing(tmp_path):
     result = run("maddpg_ps.py", "--env", "simple_spread", "--n-agents", "4", "--share-every", "100", "--alpha", "0.95",
                  *SHORT, output_dir=tmp_path)
@@ -211,12 +224,14 @@ def test_main_command_runs_and_reports_sharing(tmp_path):
     (["--share-noise", "-0.1"], "--share-noise must be >= 0"),
     (["--share-nets", "actor", "actor"], "--share-nets takes distinct names"),
 ])
+@pytest.mark.slow
 def test_sharing_bad_input(args, message, tmp_path):
     out = tmp_path / "runs"
     assert_one_line_error(run_in_process("maddpg_ps.py", *args, output_dir=out), message)
     assert not out.exists()
 
 
+@pytest.mark.unit
 def test_shares_due_counts_intervals_and_carries_the_remainder():
     assert maddpg_ps.shares_due(None, 0, 100) == (1, 0)  # the class never shared
     assert maddpg_ps.shares_due(100, 0, 100) == (1, 0)
@@ -238,12 +253,14 @@ def evolve(intervals, spacing=100):
     return counts
 
 
+@pytest.mark.unit
 def test_any_interval_is_kept_on_average():
     assert evolve([75] * 7) == [1, 1, 1, 2, 1, 1, 2]  # after the first: 4 shares in every 3 evolutions
     assert evolve([150] * 7) == [1, 0, 1, 1, 0, 1, 1]  # one every 150 steps
     assert evolve([100] * 4) == [1, 1, 1, 1] and evolve([50] * 3) == [1, 2, 2]
 
 
+@pytest.mark.unit
 def test_linear_schedule_ramps_from_one_share_per_evolution_to_two():
     evolutions = 1000
     intervals = [maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 1.0) for k in range(evolutions)]
@@ -254,6 +271,7 @@ def test_linear_schedule_ramps_from_one_share_per_evolution_to_two():
     assert abs(sum(counts) - 1386) < 10
 
 
+@pytest.mark.unit
 def test_aligned_critic_columns_swap_the_two_agents_slots():
     torch.manual_seed(0)
     obs_slices = [slice(0, 2), slice(2, 4), slice(4, 6)]  # three agents, 2 observations each
@@ -272,6 +290,7 @@ def test_aligned_critic_columns_swap_the_two_agents_slots():
     assert not torch.allclose(receiver(obs, actions), sender(obs, actions), atol=1e-3)
 
 
+@pytest.mark.unit
 def test_shared_optimizer_state_moves_like_the_parameters():
     networks = make_networks(n=2)
     optimizers = {"actor": [torch.optim.Adam(a.parameters(), lr=0.01) for a in networks["actor"]]}
@@ -293,6 +312,7 @@ def test_shared_optimizer_state_moves_like_the_parameters():
     assert float(first(1)["step"]) == 3.0
 
 
+@pytest.mark.unit
 def test_two_soft_shares_leave_a_squared_gap():
     networks = make_networks(n=2)
     before = snapshot(networks)
@@ -302,6 +322,7 @@ def test_two_soft_shares_leave_a_squared_gap():
     assert torch.allclose(gap, 0.05 ** 2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
     first = run("maddpg_ps.py", *SHORT, "--total-episodes", "10", "--save-model", output_dir=tmp_path)
     assert first.returncode == 0, first.stderr
@@ -319,6 +340,7 @@ def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
     assert summary["shares"]["agent"] == 1 + 5 + 1
 
 
+@pytest.mark.slow
 def test_resume_takes_flags_that_mean_the_checkpoints_values(tmp_path):
     """--ps-classes agent on a simple_spread run made with the default (every class), and
     --share-nets in another order, say what the run has: a resume accepts them."""

@@ -13,6 +13,7 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 import speed  # noqa: E402
 
 
+@pytest.mark.slow
 def test_buffer_row_bytes_by_hand():
     # simple_spread, N agents: each observes its velocity and position (4), N landmarks (2N) and the
     # other agents' positions and messages (4 (N - 1)): 6N floats; actions 5 each; float32 row:
@@ -22,6 +23,7 @@ def test_buffer_row_bytes_by_hand():
     assert speed.buffer_row_bytes("simple_spread", 3, 25) == 508
 
 
+@pytest.mark.slow
 def test_timed_run_reports_its_env_seconds_within_its_wall_time():
     args = argparse.Namespace(env="simple_spread", learning_starts=50, max_cycles=25, episodes=4)
     timed = speed.run_script(args, "maddpg.py", 2, [], time_env=True)
@@ -34,6 +36,7 @@ def test_timed_run_reports_its_env_seconds_within_its_wall_time():
     assert timed["peak_rss_bytes"] > 100 * 2 ** 20  # torch alone is more than 100 MB resident
 
 
+@pytest.mark.unit
 def test_timing_rounds_alternate_and_ratios_stay_within_a_round():
     import timing
 
@@ -48,6 +51,7 @@ def test_timing_rounds_alternate_and_ratios_stay_within_a_round():
         "PATH": "/bin", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
+@pytest.mark.unit
 def test_machine_stamp_names_the_machine_and_the_commit():
     import timing
 

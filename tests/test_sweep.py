@@ -5,11 +5,14 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from helpers import ENV, ROOT
 
 SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 
 
+@pytest.mark.slow
 def test_sweep_runs_skips_and_collects(tmp_path):
     # a cap left in the driver's shell (another mode, a node's own setting) does not reach the runs
     env = {**ENV, "SWEEP_ROOT": str(tmp_path), "OPENBLAS_CORETYPE": "Sandybridge"}
@@ -36,6 +39,7 @@ def test_sweep_runs_skips_and_collects(tmp_path):
     assert len(curves) == 4 and {c["episode"] for c in curves} == {"5", "10"}
 
 
+@pytest.mark.unit
 def test_welch_t_against_known_values():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
@@ -56,6 +60,7 @@ def test_welch_t_against_known_values():
     assert abs(exact["t"] - 3.6742) < 1e-3 and abs(exact["dof"] - 4.0) < 1e-9 and 0.02 < exact["p"] < 0.03
 
 
+@pytest.mark.unit
 def test_stats_helpers_by_hand():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
@@ -73,6 +78,7 @@ def test_stats_helpers_by_hand():
         assert "20001..21000" in str(error)
 
 
+@pytest.mark.unit
 def test_stats_time_n_and_ablation_tables():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
@@ -98,6 +104,7 @@ def test_stats_time_n_and_ablation_tables():
     assert "| MADDPG-PS --alpha 1.0 | 3 | -13.00 +/- 1.00 | -2.00 [" in text
 
 
+@pytest.mark.unit
 def test_time_to_target_by_hand():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
@@ -115,6 +122,7 @@ def test_time_to_target_by_hand():
     assert mean == 2.0 and abs(high - mean - 4.303 / 3 ** 0.5) < 1e-3 and abs((low + high) / 2 - 2.0) < 1e-12
 
 
+@pytest.mark.slow
 def test_collect_keeps_other_runs_and_replaces_the_same_seed(tmp_path):
     """Rows of runs not on this machine stay; a run of the same (experiment, label, seed) replaces its
     earlier row (one run per seed), whatever its budget."""
@@ -137,6 +145,7 @@ def test_collect_keeps_other_runs_and_replaces_the_same_seed(tmp_path):
     assert "elsewhere" in ids and "old_budget" not in ids and len(ids) == 3
 
 
+@pytest.mark.unit
 def test_welch_of_constant_samples():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
@@ -146,6 +155,7 @@ def test_welch_of_constant_samples():
     assert stats.welch([1.0, 1.0], [3.0, 3.0])["diff"] == 2.0
 
 
+@pytest.mark.slow
 def test_sweep_passes_its_numerics_mode_and_drops_inherited_caps(monkeypatch, tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import sweep

@@ -1,6 +1,7 @@
 """The sweep on Ray (issue 12): the local backend's numbers, a killed task resumed, Ctrl-C on the
 driver continued by the same command, a node without the sweep folder, bad input. The tests that
-start Ray skip where it is not installed (requirements-cluster.txt; CI installs it)."""
+start Ray are marked `ray` (`pytest -m "not ray"` leaves them out) and skip where it is not installed
+(requirements-cluster.txt; CI installs it)."""
 
 import csv
 import glob
@@ -20,8 +21,15 @@ SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 # a mark, not importorskip in the test: the reference fixture (the local runs) is then not run for
 # nothing, and Ray is not imported into the test process (it puts its own packages on sys.path)
 pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: never two local Rays at once
-needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
-                               reason="Ray is not installed: pip install -r requirements-cluster.txt")
+skip_without_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                                      reason="Ray is not installed: pip install -r requirements-cluster.txt")
+
+
+def needs_ray(test):
+    """A test that starts Ray: marked `ray`, and skipped where Ray is not installed."""
+    return pytest.mark.ray(skip_without_ray(test))
+
+
 # fig4_spread at 11/100 of its budget: 1100 episodes per run, past learning_starts (1024 episodes),
 # so that the runs learn, share and resume a buffer that matters; MADDPG and MADDPG-PS, seed 1
 SMALL = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.11", "--checkpoint-every", "100"]
@@ -57,6 +65,7 @@ def local_sweep(tmp_path_factory):
 
 
 @needs_ray
+@pytest.mark.slow
 def test_ray_backend_gives_the_local_backends_runs(tmp_path, local_sweep):
     result = subprocess.run([*SWEEP, "run", *SMALL, "--backend", "ray", "--jobs", "2"], capture_output=True, text=True,
                             env=sweep_env(tmp_path), timeout=300)
@@ -99,6 +108,7 @@ def wait_until(condition, timeout=120, what=""):
 
 @needs_ray
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the run dies with its worker on Linux (prctl)")
+@pytest.mark.slow
 def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_path, local_sweep):
     """After their first checkpoint, the MADDPG run's worker is killed (as when a node dies: the run
     dies with it, and Ray retries the task) and the MADDPG-PS run itself is killed (as by the OOM
@@ -161,6 +171,7 @@ def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_pat
         assert json.load(f)["args"]["resume"].endswith(os.path.join(MADDPG_ID, "checkpoint.pt"))
 
 
+@pytest.mark.slow
 def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatch):
     """No shared storage: the task, finding no token, runs in its node's folder and returns the
     run's small files; the driver writes them where `collect` reads them. (In process, as a worker
@@ -193,6 +204,7 @@ def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatc
         assert [r["run_id"] for r in csv.DictReader(f)] == [run.run_id]
 
 
+@pytest.mark.unit
 def test_backend_ray_without_ray_is_one_line():
     # `import ray` fails as where it is not installed
     code = ("import runpy, sys; sys.modules['ray'] = None; sys.argv = ['sweep.py', 'run', '--backend', 'ray', "
@@ -204,6 +216,7 @@ def test_backend_ray_without_ray_is_one_line():
 
 
 @pytest.mark.parametrize("flag", [["--address", "auto"], ["--node-dir", "/tmp"]])
+@pytest.mark.unit
 def test_ray_flags_without_backend_ray_are_refused(flag):
     result = subprocess.run([*SWEEP, "run", "--experiments", "fig4_spread", *flag], capture_output=True, text=True,
                             env=ENV, timeout=60)
@@ -211,6 +224,7 @@ def test_ray_flags_without_backend_ray_are_refused(flag):
     assert result.stderr.startswith(f"error: {flag[0]} needs --backend ray") and len(result.stderr.splitlines()) == 1
 
 
+@pytest.mark.unit
 def test_paper_budget_sets_the_papers_episodes_and_seeds_by_hand():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import sweep
@@ -228,6 +242,7 @@ def test_paper_budget_sets_the_papers_episodes_and_seeds_by_hand():
     assert sweep.core_hours(paper["fig67_spread_n2"], seconds) == (0.0, 4)
 
 
+@pytest.mark.slow
 def test_list_paper_budget_prints_the_estimate(tmp_path):
     result = subprocess.run([*SWEEP, "list", "--experiments", "fig4_spread", "fig4_tag", "--paper-budget"],
                             capture_output=True, text=True, env=sweep_env(tmp_path), timeout=60)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+pytestmark = pytest.mark.unit
 SCRIPTS = ["maddpg", "maddpg_ps"]
 
 
