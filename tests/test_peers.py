@@ -1,5 +1,5 @@
 """benchmarks/peers: the window arithmetic and the renaming wrapper (project Python), and a short
-AgileRL run where its virtual environment exists (AGILERL_PYTHON, default /work/venv-agilerl)."""
+AgileRL run where its virtual environment exists (AGILERL_PYTHON, default .venv-agilerl in the checkout)."""
 
 import json
 import os
@@ -17,9 +17,10 @@ import compare  # noqa: E402
 
 import mpe_utils  # noqa: E402
 
-AGILERL_PYTHON = os.environ.get("AGILERL_PYTHON", "/work/venv-agilerl/bin/python")
+AGILERL_PYTHON = compare.AGILERL_PYTHON  # $AGILERL_PYTHON, else <checkout>/.venv-agilerl/bin/python
 
 
+@pytest.mark.unit
 def test_evolutions_in_the_window_match_maddpg_py():
     # maddpg.py evolves at steps 25600, 25700, ...: the first is the warm-up's last step
     assert compare.evolutions_between(1, 25600, 25600, 100) == 1
@@ -29,6 +30,7 @@ def test_evolutions_in_the_window_match_maddpg_py():
     assert compare.evolutions_between(1, 500, 1024, 100) == 0
 
 
+@pytest.mark.unit
 def test_renamed_agents_only_change_the_keys():
     plain = mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25)
     renamed = agilerl_maddpg.RenamedAgents(mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25),
@@ -45,7 +47,8 @@ def test_renamed_agents_only_change_the_keys():
 
 
 @pytest.mark.skipif(not os.path.exists(AGILERL_PYTHON), reason=f"no AgileRL venv at {AGILERL_PYTHON}")
-def test_agilerl_run_learns_in_its_window(tmp_path):  # tmp_path: conftest marks it slow
+@pytest.mark.slow
+def test_agilerl_run_learns_in_its_window(tmp_path):
     out = subprocess.run([AGILERL_PYTHON, os.path.join(ROOT, "benchmarks", "peers", "agilerl_maddpg.py"),
                           "--episodes", "4", "--learning-starts", "100", "--batch-size", "32"],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -55,3 +58,13 @@ def test_agilerl_run_learns_in_its_window(tmp_path):  # tmp_path: conftest marks
     # learn calls at steps 101 and 201 (AgileRL checks idx_step % 100 before counting the step): 101 only
     assert result["learn_calls"] == 1 and result["first_learn_at_env_step"] == 101
     assert result["networks"] == "per agent"
+
+
+@pytest.mark.unit
+def test_missing_agilerl_python_is_one_line(tmp_path):
+    missing = str(tmp_path / "no-venv" / "bin" / "python")
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],
+                         capture_output=True, text=True, timeout=60, env={**os.environ, "AGILERL_PYTHON": missing})
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr == (f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
+                          "benchmarks/peers/README.md makes the venv)\n")
