@@ -103,8 +103,6 @@ import mpe_utils
 from mpe_utils import ConfigError
 
 ALGORITHM = "maddpg"
-# 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
-CHECKPOINT_FORMAT = 3
 
 
 @dataclass
@@ -205,74 +203,9 @@ class Args:
     """episodes of a noise-free evaluation (--evaluate, and --save-model at the end)"""
 
 
-# Flags a resumed run may change; every other flag must match the checkpoint's value.
-RESUME_OVERRIDABLE = {
-    "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
-    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
-}
-# Flags that make no sense with --evaluate: the run's bookkeeping and the algorithm's training settings
-TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track", "total_episodes",
-                 "learning_rate", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "train_every",
-                 "grad_clip", "logit_reg"}
-
-
+# ---------------------------------------------------------------------------- the environment's side
 def counts_of(args: Args) -> dict[str, Optional[int]]:
     return {flag: getattr(args, flag) for flag in mpe_utils.COUNT_FLAGS}
-
-
-def validate_args(args: Args) -> None:
-    """One ConfigError naming the first bad value and its valid range."""
-    def need(ok: bool, message: str) -> None:
-        if not ok:
-            raise ConfigError(message)
-
-    need(args.numerics == NUMERICS or args.evaluate is not None,
-         f"this run was made with --numerics {args.numerics}: resume it with --numerics {args.numerics}, so that it "
-         f"goes on with the same floats (the mode must be known before torch loads)")
-    mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
-    if args.env_backend == "fast":
-        mpe_utils.check_fast_backend()
-    if args.reward == "team":
-        mpe_utils.check_team_reward(args.env)
-    need(args.output_dir != "", "--output-dir must name a folder (default: runs)")
-    try:
-        args.output_dir.encode("utf-8")
-    except UnicodeEncodeError:
-        need(False, f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
-    problem = exp_name_problem(args.exp_name)
-    need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
-    need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
-    need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
-    need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
-    need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
-         f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
-    need(0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
-    need(0.0 < args.tau <= 1.0, f"--tau must be in (0, 1], got {args.tau}")
-    need(args.batch_size >= 1, f"--batch-size must be >= 1, got {args.batch_size}")
-    need(args.buffer_size >= 1, f"--buffer-size must be >= 1, got {args.buffer_size}")
-    need(1 <= args.learning_starts <= args.buffer_size,
-         f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}")
-    need(args.train_every >= 1, f"--train-every must be >= 1, got {args.train_every}")
-    need(args.hidden_dim >= 1, f"--hidden-dim must be >= 1, got {args.hidden_dim}")
-    need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
-    need(args.logit_reg >= 0, f"--logit-reg must be >= 0, got {args.logit_reg}")
-    need(args.torch_threads >= 1, f"--torch-threads must be >= 1, got {args.torch_threads}")
-    need(args.print_every >= 1, f"--print-every must be >= 1, got {args.print_every}")
-    need(args.log_every >= 1, f"--log-every must be >= 1, got {args.log_every}")
-    need(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
-    need(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
-    need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
-    need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
-    if args.evaluate:
-        defaults = Args()
-        for field in sorted(TRAINING_ONLY):
-            need(getattr(args, field) == getattr(defaults, field),
-                 f"{mpe_utils.flag_name(field)} does not apply to --evaluate")
-    if args.track:
-        try:
-            import wandb  # noqa: F401
-        except ImportError:
-            raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
 
 
 def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.ndarray]:
@@ -284,6 +217,16 @@ def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.n
         for position, i in enumerate(indices):
             features[i] = np.eye(len(indices), dtype=np.float32)[position]
     return features
+
+
+def observed_specs(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]],
+                   agent_id: bool) -> tuple[list[mpe_utils.AgentSpec], Optional[list[np.ndarray]]]:
+    """DEVIATION D7 (--agent-id): the networks see every observation with its one-hot appended, so
+    each observation grows by its class's size; without the flag, the specs as they are."""
+    if not agent_id:
+        return specs, None
+    features = agent_id_features(classes, len(specs))
+    return [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, features)], features
 
 
 def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
@@ -300,6 +243,50 @@ def received_rewards(reward_dict: dict[str, float], names: list[str], reward: st
     if reward == "team":
         rewards[:] = mpe_utils.team_reward(env_id, env, np.array([reward_dict[name] for name in names]))
     return rewards
+
+
+def slices_of(sizes: list[int]) -> list[slice]:
+    """Consecutive slices of the given sizes: each agent's columns in a joint row."""
+    offsets = np.cumsum([0] + sizes)
+    return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
+
+
+def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
+    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
+    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
+    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
+            for idx in classes.values()]
+
+
+def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
+                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
+    """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
+    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
+    overflow in the softmax, and the env would stop with a traceback instead."""
+    actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
+    if not np.isfinite(joint_action).all():
+        bad = next(name for name in names if not np.isfinite(actions[name]).all())
+        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
+    return actions
+
+
+def seed_everything(args: Args) -> None:
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    # huge parameters overflow in acting: env_actions reports it in one line, numpy's warnings would add four
+    np.seterr(over="ignore", invalid="ignore")
+
+
+def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """The first reset, seeded; a resumed run continues the env's random stream where it stopped."""
+    obs_dict, _ = env.reset(seed=args.seed)
+    if args.resume:
+        env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
+        obs_dict, _ = env.reset()
+    return obs_dict
 
 
 # ---------------------------------------------------------------------------- networks
@@ -662,24 +649,19 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
 
 
 # ---------------------------------------------------------------------------- the run
-def train(args: Args) -> None:
-    """A whole run: the checks, the networks, the training loop [L1]-[L17], the end of the run. The
-    bookkeeping it calls (checkpoints, summaries, logs, signals) is below, under its own banner."""
-    args, checkpoint = checked_args(args)
-    seed_everything(args)
+def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
+    """A whole run, new or resumed from `checkpoint`: the networks, the training loop [L1]-[L17], the end
+    of the run. The bookkeeping it calls (checkpoints, summaries, logs, signals) is below the banner."""
     device = torch.device("cuda" if args.cuda else "cpu")
     env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend)
     specs = mpe_utils.agent_specs(env)
     env_config = mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs)
     if checkpoint is not None:
-        guard(mpe_utils.check_env_config, checkpoint["env_config"], env_config, args.resume or args.evaluate)
+        guard(mpe_utils.check_env_config, checkpoint["env_config"], env_config, args.resume)
     names = [spec.name for spec in specs]
     n_agents = len(specs)
     classes = mpe_utils.agent_classes(specs)
-    # D7: under --agent-id the networks see every observation with its one-hot appended
-    id_features = agent_id_features(classes, n_agents) if args.agent_id else None
-    if id_features is not None:
-        specs = [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, id_features)]
+    specs, id_features = observed_specs(specs, classes, args.agent_id)  # D7
     obs_dims = [spec.obs_dim for spec in specs]
     action_dims = [spec.action_dim for spec in specs]
     action_parts = [spec.action_parts for spec in specs]
@@ -687,9 +669,6 @@ def train(args: Args) -> None:
     # ---------------------------------------------------------------- networks
     agents = make_agents(obs_dims, action_dims, action_parts, args.hidden_dim, args.learning_rate, device)
     networks, optimizers = agents.networks(), agents.optimizers()  # by name, for the bookkeeping
-    if args.evaluate:
-        evaluate_checkpoint(args, checkpoint, networks, specs, id_features)
-        return
 
     check_buffer_fits(args.buffer_size, obs_dims, action_dims)
     buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
@@ -755,8 +734,9 @@ def train(args: Args) -> None:
 
 
 # ============================================================================ run bookkeeping (not the algorithm)
-# Checking flags against a checkpoint, the run directory, checkpoints, returns.csv, summary.json,
-# signals, progress and TensorBoard logs. train() calls these; none of it changes a number.
+# The command line's checks and the resume rules, --evaluate, the run directory, checkpoints,
+# returns.csv, summary.json, signals, progress and TensorBoard logs: main() and train() call these,
+# and none of it changes a number.
 def fail(message: str, status: int = 2) -> NoReturn:
     """One `error:` line, then exit: status 2 for bad input and for a run that diverged, 1 for a file
     that could not be written during the run."""
@@ -777,27 +757,74 @@ def format_duration(seconds: float) -> str:
     return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
 
 
-def slices_of(sizes: list[int]) -> list[slice]:
-    """Consecutive slices of the given sizes: each agent's columns in a joint row."""
-    offsets = np.cumsum([0] + sizes)
-    return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
+# 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
+CHECKPOINT_FORMAT = 3
 
 
-def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
-    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
-    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
-    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
-            for idx in classes.values()]
+# Flags a resumed run may change; every other flag must match the checkpoint's value.
+RESUME_OVERRIDABLE = {
+    "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
+    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
+}
+# Flags that make no sense with --evaluate: the run's bookkeeping and the algorithm's training settings
+TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track", "total_episodes",
+                 "learning_rate", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "train_every",
+                 "grad_clip", "logit_reg"}
 
 
-def seed_everything(args: Args) -> None:
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.torch_threads)
-    # huge parameters overflow in acting: env_actions reports it in one line, numpy's warnings would add four
-    np.seterr(over="ignore", invalid="ignore")
+def validate_args(args: Args) -> None:
+    """One ConfigError naming the first bad value and its valid range."""
+    def need(ok: bool, message: str) -> None:
+        if not ok:
+            raise ConfigError(message)
+
+    need(args.numerics == NUMERICS or args.evaluate is not None,
+         f"this run was made with --numerics {args.numerics}: resume it with --numerics {args.numerics}, so that it "
+         f"goes on with the same floats (the mode must be known before torch loads)")
+    mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
+    if args.env_backend == "fast":
+        mpe_utils.check_fast_backend()
+    if args.reward == "team":
+        mpe_utils.check_team_reward(args.env)
+    need(args.output_dir != "", "--output-dir must name a folder (default: runs)")
+    try:
+        args.output_dir.encode("utf-8")
+    except UnicodeEncodeError:
+        need(False, f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
+    problem = exp_name_problem(args.exp_name)
+    need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
+    need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
+    need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
+    need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
+    need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
+         f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
+    need(0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
+    need(0.0 < args.tau <= 1.0, f"--tau must be in (0, 1], got {args.tau}")
+    need(args.batch_size >= 1, f"--batch-size must be >= 1, got {args.batch_size}")
+    need(args.buffer_size >= 1, f"--buffer-size must be >= 1, got {args.buffer_size}")
+    need(1 <= args.learning_starts <= args.buffer_size,
+         f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}")
+    need(args.train_every >= 1, f"--train-every must be >= 1, got {args.train_every}")
+    need(args.hidden_dim >= 1, f"--hidden-dim must be >= 1, got {args.hidden_dim}")
+    need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
+    need(args.logit_reg >= 0, f"--logit-reg must be >= 0, got {args.logit_reg}")
+    need(args.torch_threads >= 1, f"--torch-threads must be >= 1, got {args.torch_threads}")
+    need(args.print_every >= 1, f"--print-every must be >= 1, got {args.print_every}")
+    need(args.log_every >= 1, f"--log-every must be >= 1, got {args.log_every}")
+    need(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    need(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
+    need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
+    need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
+    if args.evaluate:
+        defaults = Args()
+        for field in sorted(TRAINING_ONLY):
+            need(getattr(args, field) == getattr(defaults, field),
+                 f"{mpe_utils.flag_name(field)} does not apply to --evaluate")
+    if args.track:
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
 
 
 def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str],
@@ -808,18 +835,6 @@ def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[
         bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
         raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
                              f"of agent {names[bad_agents[0]]} at env step {global_step}")
-
-
-def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
-                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
-    """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
-    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
-    overflow in the softmax, and the env would stop with a traceback instead."""
-    actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
-    if not np.isfinite(joint_action).all():
-        bad = next(name for name in names if not np.isfinite(actions[name]).all())
-        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
-    return actions
 
 
 def cpu_identity() -> dict[str, str]:
@@ -1170,10 +1185,16 @@ def evaluation_env(args: Args) -> tuple[Any, Optional[list[np.ndarray]]]:
     return env, ([] if args.capture_video else None)
 
 
-def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any], networks: dict[str, list[nn.Module]],
-                        specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
+def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it. A
     signal ends it at once, with nothing written (see the top of the file)."""
+    specs = mpe_utils.agent_specs(mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend))
+    guard(mpe_utils.check_env_config, checkpoint["env_config"],
+          mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs), args.evaluate)
+    specs, id_features = observed_specs(specs, mpe_utils.agent_classes(specs), args.agent_id)
+    networks = make_agents([spec.obs_dim for spec in specs], [spec.action_dim for spec in specs],
+                           [spec.action_parts for spec in specs], args.hidden_dim, args.learning_rate,
+                           torch.device("cpu")).networks()
     load_networks(networks, None, checkpoint)
     eval_env, frames = evaluation_env(args)
     print(f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} "
@@ -1384,15 +1405,6 @@ def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_con
         raise
     return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state, writer,
                lock=lock)
-
-
-def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """The first reset, seeded; a resumed run continues the env's random stream where it stopped."""
-    obs_dict, _ = env.reset(seed=args.seed)
-    if args.resume:
-        env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
-        obs_dict, _ = env.reset()
-    return obs_dict
 
 
 def open_writer(args: Args, run_dir: str, run_name: str, state: "RunState") -> "LogWriter":
@@ -1708,5 +1720,15 @@ def evaluate_command(run: Run) -> str:
                       + (["--capture-video"] if args.capture_video else []))
 
 
+def main(args: Args) -> None:
+    """The command line's choice: --evaluate a checkpoint, or train (a new run, or --resume one)."""
+    args, checkpoint = checked_args(args)
+    seed_everything(args)
+    if args.evaluate:
+        evaluate_checkpoint(args, checkpoint)
+    else:
+        train(args, checkpoint)
+
+
 if __name__ == "__main__":
-    train(tyro.cli(Args))
+    main(tyro.cli(Args))
