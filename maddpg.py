@@ -1016,21 +1016,19 @@ def remove_stale_temporaries(run_dir: str) -> None:
     (up to a checkpoint's size each); those of another live process are kept: it may be writing."""
     for name in os.listdir(run_dir):
         match = TEMPORARY_NAME.search(name)
-        if match and not process_alive(int(match.group(1))):
-            with contextlib.suppress(OSError):
-                os.remove(os.path.join(run_dir, name))
-
-
-def process_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # this process writes nothing while it cleans up
-    try:
-        os.kill(pid, 0)
-    except (ProcessLookupError, OverflowError):
-        return False
-    except PermissionError:
-        return True  # another user's
-    return True
+        if not match:
+            continue
+        pid = int(match.group(1))
+        if pid != os.getpid():  # this process writes nothing while it cleans up
+            try:
+                os.kill(pid, 0)
+                continue  # alive: it may be writing
+            except PermissionError:
+                continue  # alive, another user's
+            except (ProcessLookupError, OverflowError):
+                pass
+        with contextlib.suppress(OSError):
+            os.remove(os.path.join(run_dir, name))
 
 
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
@@ -1443,24 +1441,15 @@ class LogWriter:
         self.writer, self.log_dir = writer, log_dir
         self.error: Optional[WriteError] = None
 
-    def add_scalar(self, *arguments: Any) -> None:
-        self._call("add_scalar", *arguments)
-
-    def add_text(self, *arguments: Any) -> None:
-        self._call("add_text", *arguments)
-
-    def flush(self) -> None:
-        self._call("flush")
-
-    def close(self) -> None:
-        self._call("close")
-
-    def _call(self, method: str, *arguments: Any) -> None:
-        if self.error is None:
-            try:
-                getattr(self.writer, method)(*arguments)
-            except OSError as error:
-                self.error = WriteError(f"cannot write the TensorBoard log in {self.log_dir!r}: {error.strerror or error}")
+    def __getattr__(self, method: str) -> Callable[..., None]:
+        """add_scalar, add_text, flush, close: SummaryWriter's, until the first failed write."""
+        def call(*arguments: Any) -> None:
+            if self.error is None:
+                try:
+                    getattr(self.writer, method)(*arguments)
+                except OSError as error:
+                    self.error = WriteError(f"cannot write the TensorBoard log in {self.log_dir!r}: {error.strerror or error}")
+        return call
 
 
 def quiet_log_thread_errors() -> None:
@@ -1500,8 +1489,8 @@ class StopRequest:
             signal.signal(signum, self.request)
 
     def request(self, signum: int, frame: Any) -> None:
-        if signum == getattr(signal, "SIGHUP", None):
-            keep_writing_without_terminal()
+        if signum == getattr(signal, "SIGHUP", None) and not isinstance(sys.stdout, QuietStream):
+            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)  # the terminal may be gone
         if self.signals:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
@@ -1533,11 +1522,6 @@ class QuietStream:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.stream, name)
-
-
-def keep_writing_without_terminal() -> None:
-    if not isinstance(sys.stdout, QuietStream):
-        sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
 
 
 class Progress:
