@@ -1018,6 +1018,12 @@ TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model"
                  "share_every_end", "share_schedule_fraction", "share_noise", "critic_slots", "share_optimizer_state"}
 
 
+# The integer flags' least values (validate_args)
+MINIMUMS = {"seed": 0, "max_cycles": 1, "total_episodes": 1, "batch_size": 1, "buffer_size": 1, "train_every": 1,
+            "hidden_dim": 1, "logit_reg": 0, "torch_threads": 1, "print_every": 1, "log_every": 1, "checkpoint_every": 0,
+            "eval_episodes": 1, "share_every": 1, "share_every_end": 1}
+
+
 def validate_args(args: Args) -> None:
     """One ConfigError naming the first bad value and its valid range."""
     def need(ok: bool, message: str) -> None:
@@ -1039,31 +1045,18 @@ def validate_args(args: Args) -> None:
         need(False, f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
     problem = exp_name_problem(args.exp_name)
     need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
-    need(args.seed >= 0, f"--seed must be >= 0, got {args.seed}")
-    need(args.max_cycles >= 1, f"--max-cycles must be >= 1, got {args.max_cycles}")
-    need(args.total_episodes >= 1, f"--total-episodes must be >= 1, got {args.total_episodes}")
+    for field, minimum in MINIMUMS.items():
+        need(getattr(args, field) >= minimum, f"{mpe_utils.flag_name(field)} must be >= {minimum}, got {getattr(args, field)}")
     need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
          f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
     need(0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
     need(0.0 < args.tau <= 1.0, f"--tau must be in (0, 1], got {args.tau}")
-    need(args.batch_size >= 1, f"--batch-size must be >= 1, got {args.batch_size}")
-    need(args.buffer_size >= 1, f"--buffer-size must be >= 1, got {args.buffer_size}")
     need(1 <= args.learning_starts <= args.buffer_size,
          f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}")
-    need(args.train_every >= 1, f"--train-every must be >= 1, got {args.train_every}")
-    need(args.hidden_dim >= 1, f"--hidden-dim must be >= 1, got {args.hidden_dim}")
     need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
-    need(args.logit_reg >= 0, f"--logit-reg must be >= 0, got {args.logit_reg}")
-    need(args.torch_threads >= 1, f"--torch-threads must be >= 1, got {args.torch_threads}")
-    need(args.print_every >= 1, f"--print-every must be >= 1, got {args.print_every}")
-    need(args.log_every >= 1, f"--log-every must be >= 1, got {args.log_every}")
-    need(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
-    need(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
-    need(args.share_every >= 1, f"--share-every must be >= 1, got {args.share_every}")
     need(0.0 <= args.alpha <= 1.0, f"--alpha must be in [0, 1], got {args.alpha}")
     need(len(args.share_nets) >= 1 and len(set(args.share_nets)) == len(args.share_nets),
          f"--share-nets takes distinct names among {', '.join(SHARE_NETS)}, got {' '.join(args.share_nets) or 'none'}")
-    need(args.share_every_end >= 1, f"--share-every-end must be >= 1, got {args.share_every_end}")
     need(0.0 < args.share_schedule_fraction <= 1.0,
          f"--share-schedule-fraction must be in (0, 1], got {args.share_schedule_fraction}")
     if args.share_schedule == "constant":
