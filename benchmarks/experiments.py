@@ -113,6 +113,13 @@ EXPERIMENTS: list[dict] = [
               ps([*PS_DEFAULT, "--ps-classes", "agent", "--critic-slots", "aligned"], "MADDPG-PS --critic-slots aligned"),
               ps([*PS_DEFAULT, "--ps-classes", "agent", "--share-optimizer-state", "--critic-slots", "aligned"],
                  "MADDPG-PS both")]},
+    *[{"name": f"remedy_both_spread_n{n}", "about": f"both remedies (the optimizer state and the aligned critic slots), "
+                                                     f"cooperative navigation, N={n}; the reference: remedy_spread_n{n}'s MADDPG",
+       "env": spread(n), "n_agents": n, "episodes": 10000, "own_budget": True,
+       "runs": [ps([*REMEDY, "--critic-slots", "aligned"])]} for n in (2, 3, 4, 5)],
+    {"name": "remedy_both_tag", "about": "both remedies, predator-prey; the reference: remedy_tag's MADDPG",
+     "env": TAG, "n_agents": 4, "episodes": 5000, "own_budget": True,
+     "runs": [ps([*REMEDY, "--critic-slots", "aligned", "--ps-classes", "adversary"])]},
     {"name": "remedy_spread60k_team", "about": "the remedy at the paper's budget, shared reward and six seeds",
      "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
      "seeds": "at least 6", "runs": both(REMEDY)},

@@ -160,8 +160,8 @@ def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
 
 
 def ablation_schedule_lines(rows: list[dict]) -> list[str]:
-    """The schedule rows again with the remainder carried (issue 13.2), beside the ablation's rows
-    of the same flags from before the fix."""
+    """The schedule rows again with the remainder carried, beside the ablation's rows of the same
+    flags, which ran with the remainder dropped."""
     runs = [r for r in rows if r["experiment"] == "ablation_schedule"]
     if not runs:
         return []
@@ -169,11 +169,11 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
     sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
     lines = [f"## ablation_schedule: the schedule with its remainder carried (simple_spread N=3, {episodes} episodes)", "",
              "Final return per agent (last 1000 episodes), mean +/- std over seeds; shares per policy evolution from",
-             "summary.json; the ablation's rows of the same flags ran before the fix (one share per evolution for any",
+             "summary.json; the ablation's rows of the same flags ran with the remainder dropped (one share per evolution for any",
              "interval from 51 to 100 steps).", "",
-             "| configuration | seeds | final return | shares per policy evolution | before the fix (ablation) |",
+             "| configuration | seeds | final return | shares per policy evolution | remainder dropped (ablation) |",
              "| --- | --- | --- | --- | --- |"]
-    # the same flags before the fix: the linear default; and the constant 100 for comparison
+    # the same flags with the remainder dropped: the linear default; and the constant 100 for comparison
     before = {"MADDPG-PS linear 100->50, remainder carried": "MADDPG-PS defaults"}
     old: dict[str, list[float]] = defaultdict(list)
     for r in rows:
@@ -195,7 +195,7 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
-# ---------------------------------------------------------------- issue 13: does MADDPG-PS lose nothing?
+# ---------------------------------------------------------------- does MADDPG-PS lose nothing?
 # One row per condition: MADDPG-PS's runs against MADDPG's with the same options. Where an option is
 # MADDPG-PS's own, MADDPG's runs are another experiment's: gap_spread_schedule's (same code, same
 # session), or for chasing fig4_worldcomm's (older code on the PettingZoo backend: its time is not
@@ -212,10 +212,11 @@ class Condition:
     same_session: bool = True  # both methods' runs made by the same code in one sweep: times compare
     paired: bool = True  # each seed's two runs ran one right after the other (else: times under other load)
     short: str = ""  # the figure's label
+    ps_label: str = "MADDPG-PS"  # the label of the MADDPG-PS runs in their experiment
 
 
 GAP_CONDITIONS = [
-    Condition("published (fig4_spread): mpe2 reward, schedule before the fix", "fig4_spread", "fig4_spread", short="published N=3"),
+    Condition("published (fig4_spread): mpe2 reward, share remainder dropped", "fig4_spread", "fig4_spread", short="published N=3"),
     Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule", short="remainder carried"),
     Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True, short="shared reward"),
     Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True, short="shared reward, 60000 ep"),
@@ -229,6 +230,27 @@ GAP_CONDITIONS = [
     Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6, short="published chasing"),
     Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6,
               same_session=False, short="chasing, aligned critics"),
+]
+# The remedy on the paper's matrix: receivers take the sender's Adam moments (--share-optimizer-state),
+# alone and with the aligned critic slots (--critic-slots aligned, "both"). The both-remedy runs
+# are MADDPG-PS only: their MADDPG reference is the same condition's remedy_* runs (same code and
+# seeds: bit-identical returns), so their time ratio is not a paired one.
+REMEDY_CONDITIONS = [
+    *[c for n in (2, 3, 4, 5) for c in (
+        Condition(f"cooperative navigation N={n}, --share-optimizer-state", f"remedy_spread_n{n}", f"remedy_spread_n{n}",
+                  n_agents=n, short=f"N={n}"),
+        Condition(f"cooperative navigation N={n}, both", f"remedy_both_spread_n{n}", f"remedy_spread_n{n}", n_agents=n,
+                  paired=False, short=f"N={n}, both"))],
+    Condition("predator-prey (the predators share), --share-optimizer-state", "remedy_tag", "remedy_tag",
+              class_name="adversary", n_agents=4, short="predator-prey"),
+    Condition("predator-prey, both", "remedy_both_tag", "remedy_tag", class_name="adversary", n_agents=4, paired=False,
+              short="predator-prey, both"),
+    *[Condition(f"chasing (the good agents share), {what}", "remedy_worldcomm", "remedy_worldcomm", n_agents=6,
+                ps_label=f"MADDPG-PS {label}", short=f"chasing, {what}")
+      for what, label in (("--share-optimizer-state", "--share-optimizer-state"),
+                          ("--critic-slots aligned", "--critic-slots aligned"), ("both", "both"))],
+    Condition("shared reward, the paper's 60000 episodes, --share-optimizer-state", "remedy_spread60k_team",
+              "remedy_spread60k_team", team=True, short="60000 ep, shared reward"),
 ]
 GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
                                  ("eval_mean_occupied_landmarks_per_step", "occupied")],
@@ -274,7 +296,14 @@ def run_curves(curves: list[dict], experiment: str, label: str, class_name: str)
     return dict(out)
 
 
-def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
+UNPAIRED_GAP = ("MADDPG-PS ran 20 to 60 minutes after its MADDPG reference, under other load (the sweep shared two "
+                "cores with other work)")
+UNPAIRED_REMEDY = ("MADDPG-PS (both remedies) ran in the same sweep as its reference, but not beside it (its MADDPG runs "
+                   "are the remedy rows')")
+
+
+def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] = GAP_CONDITIONS,
+              title: str = "Does MADDPG-PS lose nothing?", unpaired: str = UNPAIRED_GAP) -> list[str]:
     def runs(experiment: str, label: str) -> dict[str, dict]:
         return {r["seed"]: r for r in rows if r["experiment"] == experiment and r["label"] == label}
 
@@ -285,18 +314,17 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
         p = "< 0.001" if w["p"] < 0.001 else f"{w['p']:.3f}"
         return f"{w['diff']:+.{digits}f} [{w['low']:+.{digits}f}, {w['high']:+.{digits}f}], p {p}"
 
-    lines = ["## Does MADDPG-PS lose nothing? (issue 13)", "",
+    lines = [f"## {title}", "",
              "MADDPG-PS minus MADDPG under each condition; Welch's t over seeds, 95% interval. Final return: per agent,",
              "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
              "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
-             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median. * MADDPG-PS ran 20 to 60",
-             "minutes after its MADDPG reference, under other load (the sweep shared two cores with other work): not a",
+             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median. *", f"{unpaired}: not a",
              "controlled time comparison; the episodes are.", "",
              "| condition | seeds, PS vs MADDPG | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     timing = []
-    for c in GAP_CONDITIONS:
-        ps, maddpg = runs(c.ps, "MADDPG-PS"), runs(c.maddpg, "MADDPG")
+    for c in conditions:
+        ps, maddpg = runs(c.ps, c.ps_label), runs(c.maddpg, "MADDPG")
         if not ps or not maddpg:
             continue
         scale = c.n_agents if c.team else 1
@@ -315,13 +343,13 @@ def gap_lines(rows: list[dict], curves: list[dict]) -> list[str]:
         ratios = [float(ps[s]["seconds_per_1000_episodes"]) / float(maddpg[s]["seconds_per_1000_episodes"])
                   for s in ps if s in maddpg]
         episodes = next(iter(ps.values()))["episodes"]
-        ratio = f"{statistics.median(ratios):.3f}" if ratios and c.same_session else "n/a (MADDPG: older runs)"
+        ratio = f"{statistics.median(ratios):.3f}" if ratios and c.same_session else "n/a (MADDPG: other code)"
         ratio += "" if c.paired or not c.same_session else " *"
         lines.append(f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
                      f"{'; '.join(metrics)} | {ratio} |")
         # time to a target: MADDPG's mean return at 80% of its budget (the 1000 episodes ending there)
         m_curves = run_curves(curves, c.maddpg, "MADDPG", c.class_name)
-        p_curves = run_curves(curves, c.ps, "MADDPG-PS", c.class_name)
+        p_curves = run_curves(curves, c.ps, c.ps_label, c.class_name)
         budget = int(episodes)
         if all(e for _, e in m_curves.values()) and all(e for _, e in p_curves.values()) and m_curves and p_curves:
             target = statistics.mean(window_mean(blocks, int(0.8 * budget) - 1000, int(0.8 * budget))
@@ -424,6 +452,8 @@ def main() -> None:
     curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
     lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
+    lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
+                       UNPAIRED_REMEDY)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))
