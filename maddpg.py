@@ -203,92 +203,6 @@ class Args:
     """episodes of a noise-free evaluation (--evaluate, and --save-model at the end)"""
 
 
-# ---------------------------------------------------------------------------- the environment's side
-def counts_of(args: Args) -> dict[str, Optional[int]]:
-    return {flag: getattr(args, flag) for flag in mpe_utils.COUNT_FLAGS}
-
-
-def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.ndarray]:
-    """DEVIATION D7 (--agent-id): per agent, the one-hot of its index within its class, which is
-    appended to its observation so that agents with the same (or shared) networks can still act
-    differently on the same observation."""
-    features = [np.zeros(0, dtype=np.float32)] * n_agents
-    for indices in classes.values():
-        for position, i in enumerate(indices):
-            features[i] = np.eye(len(indices), dtype=np.float32)[position]
-    return features
-
-
-def observed_specs(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]],
-                   agent_id: bool) -> tuple[list[mpe_utils.AgentSpec], Optional[list[np.ndarray]]]:
-    """DEVIATION D7 (--agent-id): the networks see every observation with its one-hot appended, so
-    each observation grows by its class's size; without the flag, the specs as they are."""
-    if not agent_id:
-        return specs, None
-    features = agent_id_features(classes, len(specs))
-    return [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, features)], features
-
-
-def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
-    """Every agent's observation, concatenated in agent order (with its one-hot under --agent-id)."""
-    if id_features is None:
-        return np.concatenate([obs_dict[name] for name in names])
-    return np.concatenate([part for name, feature in zip(names, id_features) for part in (obs_dict[name], feature)])
-
-
-def received_rewards(reward_dict: dict[str, float], names: list[str], reward: str, env_id: str, env: Any) -> np.ndarray:
-    """[L6] The rewards the agents learn from: mpe2's, or under --reward team the original's shared
-    reward, the same for every agent (DEVIATION D6)."""
-    rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
-    if reward == "team":
-        rewards[:] = mpe_utils.team_reward(env_id, env, np.array([reward_dict[name] for name in names]))
-    return rewards
-
-
-def slices_of(sizes: list[int]) -> list[slice]:
-    """Consecutive slices of the given sizes: each agent's columns in a joint row."""
-    offsets = np.cumsum([0] + sizes)
-    return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
-
-
-def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
-    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
-    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
-    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
-            for idx in classes.values()]
-
-
-def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
-                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
-    """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
-    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
-    overflow in the softmax, and the env would stop with a traceback instead."""
-    actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
-    if not np.isfinite(joint_action).all():
-        bad = next(name for name in names if not np.isfinite(actions[name]).all())
-        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
-    return actions
-
-
-def seed_everything(args: Args) -> None:
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.torch_threads)
-    # huge parameters overflow in acting: env_actions reports it in one line, numpy's warnings would add four
-    np.seterr(over="ignore", invalid="ignore")
-
-
-def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """The first reset, seeded; a resumed run continues the env's random stream where it stopped."""
-    obs_dict, _ = env.reset(seed=args.seed)
-    if args.resume:
-        env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
-        obs_dict, _ = env.reset()
-    return obs_dict
-
-
 # ---------------------------------------------------------------------------- networks
 def mlp(in_dim: int, out_dim: int, hidden_dim: int) -> nn.Sequential:
     """openai/maddpg's mlp_model: two ReLU hidden layers, linear output, Glorot-uniform weights
@@ -646,6 +560,92 @@ def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], ep
         "return_per_episode": returns.mean(axis=1).tolist(),  # mean over agents, one per episode
         "task_metrics": mpe_utils.summarize_task_metrics(env_id, metrics, max_cycles),
     }
+
+
+# ---------------------------------------------------------------------------- the environment's side
+def counts_of(args: Args) -> dict[str, Optional[int]]:
+    return {flag: getattr(args, flag) for flag in mpe_utils.COUNT_FLAGS}
+
+
+def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.ndarray]:
+    """DEVIATION D7 (--agent-id): per agent, the one-hot of its index within its class, which is
+    appended to its observation so that agents with the same (or shared) networks can still act
+    differently on the same observation."""
+    features = [np.zeros(0, dtype=np.float32)] * n_agents
+    for indices in classes.values():
+        for position, i in enumerate(indices):
+            features[i] = np.eye(len(indices), dtype=np.float32)[position]
+    return features
+
+
+def observed_specs(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]],
+                   agent_id: bool) -> tuple[list[mpe_utils.AgentSpec], Optional[list[np.ndarray]]]:
+    """DEVIATION D7 (--agent-id): the networks see every observation with its one-hot appended, so
+    each observation grows by its class's size; without the flag, the specs as they are."""
+    if not agent_id:
+        return specs, None
+    features = agent_id_features(classes, len(specs))
+    return [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, features)], features
+
+
+def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
+    """Every agent's observation, concatenated in agent order (with its one-hot under --agent-id)."""
+    if id_features is None:
+        return np.concatenate([obs_dict[name] for name in names])
+    return np.concatenate([part for name, feature in zip(names, id_features) for part in (obs_dict[name], feature)])
+
+
+def received_rewards(reward_dict: dict[str, float], names: list[str], reward: str, env_id: str, env: Any) -> np.ndarray:
+    """[L6] The rewards the agents learn from: mpe2's, or under --reward team the original's shared
+    reward, the same for every agent (DEVIATION D6)."""
+    rewards = np.array([reward_dict[name] for name in names], dtype=np.float32)
+    if reward == "team":
+        rewards[:] = mpe_utils.team_reward(env_id, env, np.array([reward_dict[name] for name in names]))
+    return rewards
+
+
+def slices_of(sizes: list[int]) -> list[slice]:
+    """Consecutive slices of the given sizes: each agent's columns in a joint row."""
+    offsets = np.cumsum([0] + sizes)
+    return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
+
+
+def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
+    """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
+    offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
+    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
+            for idx in classes.values()]
+
+
+def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
+                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
+    """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
+    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
+    overflow in the softmax, and the env would stop with a traceback instead."""
+    actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
+    if not np.isfinite(joint_action).all():
+        bad = next(name for name in names if not np.isfinite(actions[name]).all())
+        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
+    return actions
+
+
+def seed_everything(args: Args) -> None:
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    # huge parameters overflow in acting: env_actions reports it in one line, numpy's warnings would add four
+    np.seterr(over="ignore", invalid="ignore")
+
+
+def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """The first reset, seeded; a resumed run continues the env's random stream where it stopped."""
+    obs_dict, _ = env.reset(seed=args.seed)
+    if args.resume:
+        env.unwrapped.np_random.bit_generator.state = checkpoint["rng"]["env"]
+        obs_dict, _ = env.reset()
+    return obs_dict
 
 
 # ---------------------------------------------------------------------------- the run
