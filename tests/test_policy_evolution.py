@@ -44,10 +44,10 @@ def steps_taken(optimizers, kind, i):
     return int(max((float(s["step"]) for s in state.values()), default=0))
 
 
-def test_maddpg_updates_every_agent_once_in_order():
+def test_maddpg_updates_every_agent_once_in_order(monkeypatch):
     maddpg = importlib.import_module("maddpg")
     agents, networks, optimizers, buffer, args = setup(maddpg, 3)
-    reference = copy.deepcopy(agents)
+    spied = copy.deepcopy(agents)
     before = snapshot(networks)
     torch.manual_seed(7)  # the Gumbel noise of the target and policy actions
     losses = maddpg.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"))
@@ -60,13 +60,29 @@ def test_maddpg_updates_every_agent_once_in_order():
         for kind in ("actor", "critic"):
             expected = (1 - args.tau) * before[f"target_{kind}"][i] + args.tau * after[kind][i]
             assert torch.allclose(after[f"target_{kind}"][i], expected, atol=1e-6)
-    # the same as update_agent on agents 0, 1, 2 in that order, each on its own draw of minibatch indices
-    rng = np.random.default_rng(5)
+    # [L9]-[L10]: the same evolution again, its calls recorded: a minibatch of its own for each agent,
+    # drawn just before that agent's update, agents in order, and nothing else that changes a number
+    calls = []
+    sample, update_agent = buffer.sample, maddpg.update_agent
+
+    def recorded_sample(batch_size, rng, device):
+        batch = sample(batch_size, rng, device)
+        calls.append(("sample", batch_size, id(batch)))
+        return batch
+
+    def recorded_update(i, batch, *rest):
+        calls.append(("update", i, id(batch)))
+        return update_agent(i, batch, *rest)
+
+    monkeypatch.setattr(buffer, "sample", recorded_sample)
+    monkeypatch.setattr(maddpg, "update_agent", recorded_update)
     torch.manual_seed(7)
-    for i in range(3):
-        batch = buffer.sample(args.batch_size, rng, torch.device("cpu"))
-        maddpg.update_agent(i, batch, reference, args)
-    assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(reference.networks())[kind]))
+    maddpg.policy_evolution(buffer, spied, np.random.default_rng(5), args, torch.device("cpu"))
+    batches = [call[2] for call in calls if call[0] == "sample"]
+    assert [call[:2] for call in calls] == [("sample", args.batch_size), ("update", 0), ("sample", args.batch_size),
+                                            ("update", 1), ("sample", args.batch_size), ("update", 2)]
+    assert [call[2] for call in calls if call[0] == "update"] == batches  # each agent on the batch drawn for it
+    assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(spied.networks())[kind]))
 
 
 @pytest.mark.parametrize("due", [0, 1, 2])
