@@ -3,7 +3,7 @@ alternating runs in fresh processes with one thread, ratios B / A taken within e
 over rounds (benchmarks/timing.py). For "did this change slow anything down", on a machine whose
 speed drifts.
 
-    git worktree add /tmp/before e3fa6a6
+    git worktree add /tmp/before <commit before the change>
     python benchmarks/ab_speed.py --a /tmp/before --b . --script maddpg_ps.py --rounds 5 \\
         --b-extra=--env-backend=pettingzoo --tag refactor_ps
 

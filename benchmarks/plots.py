@@ -45,7 +45,7 @@ def plot_speed() -> None:
         data = json.load(f)
     rows = data["summary"]
 
-    def median(value: Any) -> float:  # speed.py writes timing.median_range's {"median", "low", "high"} since issue 10
+    def median(value: Any) -> float:  # timing.median_range's {"median", "low", "high"}, or a plain number
         return value["median"] if isinstance(value, dict) else value
 
     ns = [row["n_agents"] for row in rows]

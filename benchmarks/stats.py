@@ -198,7 +198,7 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
 # ---------------------------------------------------------------- does MADDPG-PS lose nothing?
 # One row per condition: MADDPG-PS's runs against MADDPG's with the same options. Where an option is
 # MADDPG-PS's own, MADDPG's runs are another experiment's: gap_spread_schedule's (same code, same
-# session), or for chasing fig4_worldcomm's (older code on the PettingZoo backend: its time is not
+# session), or for chasing fig4_worldcomm's (other code, on the PettingZoo backend: its time is not
 # comparable, so no time ratio). "team": the shared reward is every agent's, so its returns are
 # divided by N to put them on a per-agent scale (still not mpe2's reward: compare task metrics).
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""maddpg.py against AgileRL's MADDPG and the env floor, in alternating rounds (issue 10.3).
+"""maddpg.py against AgileRL's MADDPG and the env floor, in alternating rounds.
 
 Two Pythons: this driver, the env floor and maddpg.py run with the project's Python
 (`--project-python`, default: the one running this script); AgileRL runs with its own virtual
