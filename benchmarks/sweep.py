@@ -43,7 +43,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Any, Callable, NoReturn
+from typing import Any, Callable, NoReturn, Optional
 
 if os.path.dirname(os.path.abspath(__file__)) not in sys.path:  # run by path (runpy): its modules lie beside it
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -121,43 +121,67 @@ def measured_seconds(path: str = TIMINGS) -> dict[tuple[str, str, int], float]:
     return {key: sum(values) / len(values) for key, values in samples.items()}
 
 
-def core_hours(runs: list[Run], seconds: dict[tuple[str, str, int], float]) -> tuple[float, int]:
+def similar_seconds(path: str = TIMINGS) -> dict[tuple[str, str, int], float]:
+    """Mean seconds per 1000 episodes of each (script, env, N) in a collected runs.csv: the estimate
+    of an experiment not run yet, from other experiments' runs of the same script on the same env."""
+    if not os.path.exists(path):
+        return {}
+    samples: dict[tuple[str, str, int], list[float]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            key = (script_of(row["label"]), row["env"], int(row["n_agents"]))
+            samples.setdefault(key, []).append(float(row["seconds_per_1000_episodes"]))
+    return {key: sum(values) / len(values) for key, values in samples.items()}
+
+
+def script_of(label: str) -> str:
+    return "maddpg_ps.py" if label.startswith("MADDPG-PS") else "maddpg.py"
+
+
+def core_hours(runs: list[Run], seconds: dict[tuple[str, str, int], float],
+               similar: Optional[dict[tuple[str, str, int], float]] = None) -> tuple[float, int]:
     """Estimated core-hours of `runs` (each uses one core) from measured seconds per 1000 episodes,
-    scaled to each run's budget, and how many runs have no measurement (left out of the sum)."""
+    scaled to each run's budget: the run's experiment's own measurement, else (given `similar`) that
+    of the same script on the same env and N; and how many runs have neither (left out of the sum)."""
     hours, unmeasured = 0.0, 0
     for run in runs:
-        key = (run.experiment, run.label, run.tags.get("n_agents", 0))
-        if key in seconds:
-            hours += seconds[key] * run.episodes / 1000 / 3600
-        else:
+        n_agents = run.tags.get("n_agents", 0)
+        env = run.env_args[run.env_args.index("--env") + 1] if "--env" in run.env_args else "simple_spread"
+        per_1000 = seconds.get((run.experiment, run.label, n_agents), (similar or {}).get((run.script, env, n_agents)))
+        if per_1000 is None:
             unmeasured += 1
+        else:
+            hours += per_1000 * run.episodes / 1000 / 3600
     return hours, unmeasured
 
 
 def estimate_lines(selected: list[Run], todo: list[Run]) -> list[str]:
     """Per experiment: runs, episodes per run, core-hours; then the total, and what is left to run."""
-    seconds = measured_seconds()
+    seconds, similar = measured_seconds(), similar_seconds()
     lines = ["estimate: seconds per 1000 episodes measured in benchmarks/results/runs.csv (2 cores, two runs "
-             "at a time, one core each) times each run's episodes"]
+             "at a time, one core each; for an experiment not measured yet, the same script's runs on the same env "
+             "and N) times each run's episodes"]
     for name in dict.fromkeys(run.experiment for run in selected):
         runs = [run for run in selected if run.experiment == name]
-        hours, unmeasured = core_hours(runs, seconds)
+        hours, unmeasured = core_hours(runs, seconds, similar)
         episodes = sorted({run.episodes for run in runs})
         lines.append(f"  {name:28s} {len(runs):4d} runs x {'/'.join(map(str, episodes)):>6s} episodes: about "
                      f"{hours:7.1f} core-hours" + (f" ({unmeasured} runs without a measurement)" if unmeasured else ""))
-    total, unmeasured = core_hours(selected, seconds)
-    left, left_unmeasured = core_hours(todo, seconds)
+    total, unmeasured = core_hours(selected, seconds, similar)
+    left, left_unmeasured = core_hours(todo, seconds, similar)
     lines.append(f"  in all: about {total:.1f} core-hours; still to run: {len(todo)} runs, about {left:.1f} core-hours"
                  + (f" (+{left_unmeasured} runs without a measurement)" if left_unmeasured else ""))
     return lines
 
 
-def todo_estimate(todo: list[Run]) -> str:
+def todo_estimate(todo: list[Run], path: Optional[str] = None) -> str:
     """`run`'s line on what it starts, so that nobody starts a cluster's week unawares."""
-    hours, unmeasured = core_hours(todo, measured_seconds())
-    return (("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings measured "
-            "here (`list` shows them per experiment)"
-            + (f"; {unmeasured} runs without a measurement" if unmeasured else ""))
+    hours, unmeasured = core_hours(todo, measured_seconds(path or TIMINGS), similar_seconds(path or TIMINGS))
+    if todo and unmeasured == len(todo):
+        return f"no estimate of the time: none of the {len(todo)} runs has a timing in benchmarks/results/runs.csv"
+    return (("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings in "
+            "benchmarks/results/runs.csv (`list` shows them per experiment)"
+            + (f"; {unmeasured} runs without any timing are not counted" if unmeasured else ""))
 
 
 class SweepError(Exception):

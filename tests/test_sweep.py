@@ -175,3 +175,25 @@ def test_sweep_passes_its_numerics_mode_and_drops_inherited_caps(monkeypatch, tm
     (tmp_path / run.run_id / "checkpoint.pt").write_bytes(b"")
     resume = sweep.command_of(run, 4, "native")  # a resumed run is told its mode too
     assert "--resume" in resume and resume[resume.index("--numerics") + 1] == "native"
+
+
+@pytest.mark.unit
+def test_an_experiment_not_measured_is_estimated_from_the_same_script_on_the_same_env(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import sweep
+
+    timings = tmp_path / "runs.csv"
+    timings.write_text("experiment,label,n_agents,env,seconds_per_1000_episodes\n"
+                       "old,MADDPG-PS,3,simple_spread,20.0\nold,MADDPG-PS,3,simple_spread,40.0\nold,MADDPG,3,simple_spread,90\n")
+    spread3 = ("--env", "simple_spread", "--n-agents", "3")
+    new = sweep.Run("new", "maddpg_ps.py", spread3, (), 1, 10000, "MADDPG-PS both", {"n_agents": 3})
+    other_env = sweep.Run("new", "maddpg_ps.py", ("--env", "simple_tag"), (), 1, 10000, "MADDPG-PS both", {"n_agents": 3})
+    seconds, similar = sweep.measured_seconds(str(timings)), sweep.similar_seconds(str(timings))
+    # 10000 episodes at the mean 30 s per 1000 of MADDPG-PS on simple_spread N=3 (not MADDPG's 90)
+    assert sweep.core_hours([new], seconds, similar) == (30 * 10 / 3600, 0)
+    assert sweep.core_hours([new, other_env], seconds, similar) == (30 * 10 / 3600, 1)
+    assert sweep.core_hours([new], seconds) == (0.0, 1)  # without the fallback: no measurement
+    assert sweep.todo_estimate([new], str(timings)).startswith("under 0.1 core-hours to run, from the timings in")
+    # nothing known: says so, rather than "under 0.1 core-hours"
+    assert sweep.todo_estimate([other_env], str(timings)) == (
+        "no estimate of the time: none of the 1 runs has a timing in benchmarks/results/runs.csv")
