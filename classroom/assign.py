@@ -1,29 +1,37 @@
 """The assignment kit: set the algorithm's steps as exercises, and grade a student's copy.
 
     python classroom/assign.py list                                   # the functions that can be set
-    python classroom/assign.py make --functions critic_target share_within_class_ --out DIR
-    python classroom/assign.py grade DIR                              # tests of the set functions, then learning
+    python classroom/assign.py make --functions critic_target soft_update_ --out DIR --points critic_target=3 learning=2
+                                                                      # also writes DIR.teacher.json, the teacher's
+    python classroom/assign.py grade DIR --manifest DIR.teacher.json  # tests of the set functions, then learning
+    python classroom/assign.py grade DIR --manifest DIR.teacher.json --json results.json   # Gradescope's format
 
 `make` writes a copy of the project into DIR in which each chosen function keeps its signature and
 docstring (with its equation) and its body is `raise NotImplementedError("exercise: ...")`, in
 maddpg.py and maddpg_ps.py alike, so that the sibling file does not hold the answer. DIR/assignment.json
-records what was set. `grade` runs the project's own hand-value tests of each set function against
-DIR's two scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own
-process with a time limit, then one short training run per script that must still learn
-(tests/test_learning.py), and prints a score table; it exits 0 only when all pass.
-"""
+records what was set; the teacher manifest (DIR.teacher.json next to DIR, or --manifest PATH) records
+it for the teacher, with each part's points (1 unless --points) and the sha256 of every file make
+wrote. `grade` runs the project's own hand-value tests of each set function against DIR's two
+scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own process with
+a time limit, then one short training run per script that must still learn (tests/test_learning.py),
+and prints a score table; it exits 0 only when all pass. A function scores its points times the
+share of its tests passed; learning, its points times the share of training runs that learn;
+nothing scores when a script changed outside the exercise bodies."""
 
 from __future__ import annotations
 
 import argparse
 import ast
+import hashlib
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
@@ -106,6 +114,20 @@ class KitError(ValueError):
     """Bad input: one line, exit status 2."""
 
 
+LEARNING = "learning"  # the training runs' line in the score, with points of its own (make --points learning=2)
+
+
+@dataclass
+class Assignment:
+    """What is graded and how much each part counts: the teacher's record (make's manifest), or,
+    without one, the teacher's --functions or the copy's assignment.json at 1 point a part."""
+    exercises: list[Exercise]
+    points: dict[str, float] = field(default_factory=dict)  # function name, or LEARNING: its points (default 1)
+
+    def points_of(self, name: str) -> float:
+        return self.points.get(name, 1.0)
+
+
 def functions_of(path: str) -> dict[str, ast.FunctionDef]:
     try:
         with open(path) as f:
@@ -152,7 +174,7 @@ def cmd_list() -> None:
         print(f"{exercise.name:30s} {', '.join(where):36s} {exercise.implements:80s} {' '.join(exercise.tests)}")
 
 
-def check_out(out: str) -> None:
+def check_out(out: str, create: bool = True) -> None:
     """--out must be a new or empty folder outside the project (a copy inside it would copy itself)."""
     real, root = os.path.realpath(out), os.path.realpath(ROOT)
     if real == root or real.startswith(root + os.sep):
@@ -161,6 +183,8 @@ def check_out(out: str) -> None:
         raise KitError(f"--out {out!r} is a file; name a new folder")
     if os.path.isdir(out) and os.listdir(out):
         raise KitError(f"--out {out!r} exists and is not empty; name a new folder")
+    if not create:
+        return
     try:
         os.makedirs(out, exist_ok=True)
     except OSError as error:
@@ -269,69 +293,261 @@ The comments name departures from the original code (D1-D7) and choices where th
 """
 
 
-def cmd_make(names: list[str], out: str) -> None:
+def parse_points(specs: list[str], exercises: list[Exercise]) -> dict[str, float]:
+    """make --points NAME=POINTS ...: every set function and the learning line, 1 point unless given."""
+    names = [exercise.name for exercise in exercises]
+    points = {name: 1.0 for name in [*names, LEARNING]}
+    seen = set()
+    for spec in specs:
+        name, equals, value = spec.partition("=")
+        if not equals:
+            raise KitError(f"--points {spec}: write NAME=POINTS, NAME a function of --functions or {LEARNING}")
+        if name not in points:
+            raise KitError(f"--points {spec}: {name} is not among --functions ({' '.join(names)}) nor {LEARNING}")
+        if name in seen:
+            raise KitError(f"--points names {name} twice")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not (math.isfinite(number) and number >= 0):
+            raise KitError(f"--points {spec}: the points must be a number >= 0")
+        seen.add(name)
+        points[name] = number
+    return {name: int(value) if value == int(value) else value for name, value in points.items()}
+
+
+def manifest_path_for(out: str, manifest: str | None) -> str:
+    """Where make writes the teacher manifest: --manifest, else DIR.teacher.json next to DIR; never
+    inside the copy (students get the copy) or the project, never over a file."""
+    path = manifest or os.path.normpath(out) + ".teacher.json"
+    real = os.path.realpath(path)
+    for folder, what in ((out, "the copy"), (ROOT, "the project")):
+        if real.startswith(os.path.realpath(folder) + os.sep):
+            raise KitError(f"--manifest {path!r} is inside {what}; the manifest is the teacher's: name a path outside it")
+    if os.path.exists(path):
+        raise KitError(f"the manifest {path} exists; remove it or name another with --manifest")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+        raise KitError(f"--manifest {path!r}: its folder does not exist")
+    return path
+
+
+def sha256_of(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def files_of(directory: str) -> dict[str, str]:
+    """Every file under `directory`, by its path relative to it: its sha256."""
+    found = {}
+    for folder, _, names in os.walk(directory):
+        for name in names:
+            path = os.path.join(folder, name)
+            found[os.path.relpath(path, directory).replace(os.sep, "/")] = sha256_of(path)
+    return dict(sorted(found.items()))
+
+
+def write_json_atomically(path: str, value: object) -> None:
+    """The whole file or none of it: written beside `path`, then renamed onto it."""
+    temporary = f"{path}.{os.getpid()}.tmp"
+    try:
+        with open(temporary, "w") as f:
+            json.dump(value, f, indent=2)
+            f.write("\n")
+        os.replace(temporary, path)
+    except OSError as error:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+        raise KitError(f"cannot write {path}: {error.strerror}") from None
+
+
+def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None) -> None:
     exercises = check_names(names)
+    points = parse_points(points_specs or [], exercises)
+    check_out(out, create=False)
+    manifest = manifest_path_for(out, manifest)
     check_out(out)
-    copy_project(out)
-    for script in SCRIPTS:
-        path = os.path.join(out, script)
-        with open(path) as f:
-            source = student_source(f.read(), exercises)
-        with open(path, "w") as f:
-            f.write(source)
-    with open(os.path.join(out, "README.md"), "w") as f:
-        f.write(student_readme(exercises, out))
-    with open(os.path.join(out, "assignment.json"), "w") as f:
-        json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
+    try:
+        copy_project(out)
+        for script in SCRIPTS:
+            path = os.path.join(out, script)
+            with open(path) as f:
+                source = student_source(f.read(), exercises)
+            with open(path, "w") as f:
+                f.write(source)
+        with open(os.path.join(out, "README.md"), "w") as f:
+            f.write(student_readme(exercises, out))
+        with open(os.path.join(out, "assignment.json"), "w") as f:
+            json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
+        # the teacher's record: what was set, what each part counts, and what make wrote
+        write_json_atomically(manifest, {"copy": os.path.abspath(out), "functions": [e.name for e in exercises],
+                                         "points": points, "scoring": SCORING, "files": files_of(out)})
+    except (OSError, KitError) as error:  # nothing half-written: the folder was new or empty
+        shutil.rmtree(out, ignore_errors=True)
+        raise KitError(f"cannot write the copy to {out}: {getattr(error, 'strerror', None) or error}") from None
     print(f"wrote a student copy to {out}: {', '.join(e.name for e in exercises)} to write; "
-          f"grade it with: python classroom/assign.py grade {out}")
+          f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
+          f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}")
 
 
-VERBOSE = False  # grade --verbose: a failing test's whole pytest output
+SCORING = ("a function scores its points times the share of its tests passed (2 of 3 tests: 2/3 of its points); "
+           "learning, its points times the share of the training runs that learn; nothing, if a script changed "
+           "outside the exercise bodies")
 
 
-def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
-    """One pytest node id against `directory`'s code, in its own process: whether it passed, and
-    what failed and why."""
+def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False) -> tuple[bool, str, str]:
+    """One pytest node id against `directory`'s code, in its own process: whether it passed, what
+    failed and why, and (verbose) its whole output."""
     command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", node]
     # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400"}
     try:
         result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
-        return False, f"timed out after {timeout:.0f} s"
+        return False, f"timed out after {timeout:.0f} s", ""
     lines = result.stdout.strip().splitlines() or ["no output"]
     if result.returncode == 0:
-        return True, lines[-1]
-    if VERBOSE:
-        print(f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}", flush=True)
+        return True, lines[-1], ""
+    whole = f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}\n" if verbose else ""
     # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
     # else the first error line, else its last line
     failed = [line[len("FAILED "):] for line in lines if line.startswith(("FAILED ", "ERROR "))]
     errors = [line[2:].strip() for line in lines if line.startswith("E ")]
-    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1]
+    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1], whole
 
 
-def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
-              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None) -> int:
-    """Grade a copy. `functions` (the teacher's --functions) decides what is graded; without it the
-    copy's assignment.json does, which a student can edit: the line before the table says so."""
+@dataclass
+class Row:
+    """One line of the score table: a check, a function's tests, or a training run."""
+    name: str
+    tests: str  # "2/3", or "-"
+    verdict: str  # pass, FAIL, skipped
+    failures: list[str]
+
+
+@dataclass
+class Scored:
+    """One entry of the results (Gradescope's "tests"): a function, the learning line, or a check
+    worth no points (only the exercise bodies changed)."""
+    name: str
+    score: float
+    max_score: float
+    output: str
+    passed: bool
+
+    def as_json(self) -> dict:
+        return {"name": self.name, "score": self.score, "max_score": self.max_score,
+                "status": "passed" if self.passed else "failed", "output": self.output}
+
+
+@dataclass
+class Graded:
+    """A copy's grade: the table, the score, and what was printed."""
+    rows: list[Row]
+    scored: list[Scored]
+    all_passed: bool
+    log: str
+    seconds: float
+
+    @property
+    def score(self) -> float:
+        return rounded(sum(item.score for item in self.scored))
+
+    @property
+    def max_score(self) -> float:
+        return rounded(sum(item.max_score for item in self.scored))
+
+    def results_json(self) -> dict:
+        """Gradescope's autograder results (results.json)."""
+        return {"score": self.score, "execution_time": round(self.seconds, 1),
+                "tests": [item.as_json() for item in self.scored]}
+
+
+def rounded(value: float) -> float:
+    value = round(value, 4)
+    return int(value) if value == int(value) else value
+
+
+def assignment_of(directory: str, teacher: Assignment | None) -> tuple[Assignment, str]:
+    """What to grade in a copy: the teacher's record, else the copy's assignment.json (which a
+    student can edit: the note says so)."""
     if not os.path.isdir(directory):
         raise KitError(f"{directory!r} does not exist or is not a folder; give the student copy's folder")
-    if functions:
-        exercises = check_names(functions)
-    else:
-        path = os.path.join(directory, "assignment.json")
+    if teacher is not None:
+        return teacher, ""
+    path = os.path.join(directory, "assignment.json")
+    if not os.path.isfile(path):
+        raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
+                       "or name the functions with --manifest or --functions")
+    try:
+        with open(path) as f:
+            exercises = check_names(json.load(f)["functions"])
+    except (ValueError, KeyError, TypeError):
+        raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
+    return Assignment(exercises), (f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
+                                   "--manifest or --functions makes your list decide")
+
+
+def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
+    """The teacher manifest that make wrote: the assignment, and the sha256 of each file of the copy."""
+    try:
+        with open(path) as f:
+            manifest = json.load(f)
+    except OSError as error:
+        raise KitError(f"cannot read the manifest {path}: {error.strerror}") from None
+    except ValueError:
+        manifest = None
+    try:
+        exercises = check_names(list(manifest["functions"]))
+        points = {str(name): rounded(float(value)) for name, value in manifest["points"].items()}
+        files = {str(name): str(digest) for name, digest in manifest["files"].items()}
+        if not set(points) <= {e.name for e in exercises} | {LEARNING} or not all(
+                math.isfinite(value) and value >= 0 for value in points.values()):
+            raise ValueError
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise KitError(f"{path} is not a teacher manifest (make writes one: functions, points, files)") from None
+    return Assignment(exercises, points), files
+
+
+def changed_since_make(directory: str, files: dict[str, str]) -> list[str]:
+    """The files of the copy that differ from what make wrote (besides the two scripts, which the
+    student writes): for the teacher's eye, not the score; the grader uses its own."""
+    changed = []
+    for name, digest in files.items():
+        path = os.path.join(directory, name)
+        if name in SCRIPTS:
+            continue
         if not os.path.isfile(path):
-            raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
-                           "or name the functions with --functions")
-        try:
-            with open(path) as f:
-                exercises = check_names(json.load(f)["functions"])
-        except (ValueError, KeyError, TypeError):
-            raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
-        print(f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
-              "--functions makes your list decide", flush=True)
+            changed.append(f"{name} (missing)")
+        elif sha256_of(path) != digest:
+            changed.append(name)
+    return changed
+
+
+def project_changed(teacher: Assignment, files: dict[str, str]) -> None:
+    """The check that only the exercise bodies changed compares a copy with the scripts as make
+    would write them today: a note if that is not what make wrote for this manifest."""
+    for script in SCRIPTS:
+        with open(os.path.join(ROOT, script)) as f:
+            today = hashlib.sha256(student_source(f.read(), teacher.exercises).encode()).hexdigest()
+        if script in files and files[script] != today:
+            print(f"note: the project's {script} has changed since make wrote this manifest's copy; the check that "
+                  "only the exercise bodies changed compares with today's", flush=True)
+
+
+def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_seconds: float = TEST_SECONDS,
+               training_seconds: float = LEARNING_SECONDS, files: dict[str, str] | None = None,
+               verbose: bool = False) -> Graded:
+    """Grade one copy. `teacher` (the manifest, or --functions) decides what is graded; without it
+    the copy's assignment.json does, which a student can edit: the line before the table says so."""
+    started = time.monotonic()
+    assignment, note = assignment_of(directory, teacher)
+    exercises = assignment.exercises
+    log = [note] if note else []
+    if files is not None:
+        changed = changed_since_make(directory, files)
+        if changed:
+            log.append(f"changed since make (not graded: the grader uses its own copy): {', '.join(changed)}")
     changes = {}
     for script in SCRIPTS:
         try:
@@ -346,42 +562,93 @@ def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS
             changes[script] = change
     with tempfile.TemporaryDirectory() as grading:
         copy_project(grading, scripts_from=directory)  # the project's own tests: edits to the copy's do not count
-        return grade_in(grading, exercises, training, test_seconds, training_seconds, changes)
+        graded = grade_in(grading, assignment, training, test_seconds, training_seconds, changes, verbose)
+    graded.log = "\n".join([*log, graded.log])
+    graded.seconds = time.monotonic() - started
+    return graded
 
 
-def grade_in(directory: str, exercises: list[Exercise], training: bool, test_seconds: float = TEST_SECONDS,
-             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None) -> int:
-    rows, all_passed = [], True
+def grade_in(directory: str, assignment: Assignment, training: bool, test_seconds: float = TEST_SECONDS,
+             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None,
+             verbose: bool = False) -> Graded:
+    rows, scored, log, all_passed = [], [], [], True
+    changes = changes or {}
     for script in SCRIPTS:  # a script changed outside the exercises fails, whatever its tests say
-        change = (changes or {}).get(script)
-        rows.append((f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
-                     [change] if change else []))
+        change = changes.get(script)
+        rows.append(Row(f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
+                        [change] if change else []))
+        scored.append(Scored(f"{script}: only the exercises changed", 0, 0, change or "pass", change is None))
         all_passed &= change is None
-    for exercise in exercises:
-        results = [run_pytest(directory, node, test_seconds) for node in exercise.tests]
-        passed = sum(ok for ok, _ in results)
+    # a hook outside the bodies can make any test pass: then no test's result is worth points
+    untrusted = f"0 points: {', '.join(changes)} changed outside the exercise bodies" if changes else ""
+    for exercise in assignment.exercises:
+        results = [run_pytest(directory, node, test_seconds, verbose) for node in exercise.tests]
+        log.extend(whole for _, _, whole in results if whole)
+        passed = sum(ok for ok, _, _ in results)
         failures = [detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
-                    for node, (ok, detail) in zip(exercise.tests, results) if not ok]
-        rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
+                    for node, (ok, detail, _) in zip(exercise.tests, results) if not ok]
+        rows.append(Row(exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
+        points = assignment.points_of(exercise.name)
+        output = "\n".join([f"{passed}/{len(results)} tests passed", *failures, *([untrusted] if untrusted else [])])
+        scored.append(Scored(exercise.name, 0 if untrusted else rounded(points * passed / len(results)), points, output,
+                             passed == len(results)))
         all_passed &= passed == len(results)
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
-        rows.append(("training runs", "-", "skipped", ["a function above fails its tests: the training runs would "
-                                                      "only use it"]))
+        reason = "a function above fails its tests: the training runs would only use it"
+        rows.append(Row("training runs", "-", "skipped", [reason]))
+        scored.append(Scored(LEARNING, 0, assignment.points_of(LEARNING), f"skipped: {reason}", False))
     elif training:
-        scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name)})
+        scripts = sorted({script for exercise in assignment.exercises for script in scripts_defining(exercise.name)})
+        learned = []
         for script in scripts:
-            ok, detail = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
-                                    training_seconds)
-            rows.append((f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
-                         [] if ok else [detail]))
+            ok, detail, whole = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
+                                           training_seconds, verbose)
+            log.extend([whole] if whole else [])
+            rows.append(Row(f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
+                            [] if ok else [detail]))
+            learned.append(f"{script} learns" if ok else f"{script} does not learn: {detail}")
             all_passed &= ok
-    print(f"{'function':40s} {'tests':7s} verdict")
-    for name, score, verdict, failures in rows:
-        print(f"{name:40s} {score:7s} {verdict}")
-        for failure in failures:
-            print(f"    {failure}")
-    print("all passed" if all_passed else "not all passed")
-    return 0 if all_passed else 1
+        points = assignment.points_of(LEARNING)
+        passed = sum(line.endswith(" learns") for line in learned)
+        scored.append(Scored(LEARNING, 0 if untrusted else rounded(points * passed / len(scripts)), points,
+                             "\n".join(learned), passed == len(scripts)))
+    log.append(f"{'function':40s} {'tests':7s} verdict")
+    for row in rows:
+        log.append(f"{row.name:40s} {row.tests:7s} {row.verdict}")
+        log.extend(f"    {failure}" for failure in row.failures)
+    graded = Graded(rows, scored, all_passed, "", 0.0)
+    parts = ", ".join(f"{item.name} {item.score:g}/{item.max_score:g}" for item in scored if item.max_score)
+    log.append(f"score {graded.score:g}/{graded.max_score:g} ({parts})")
+    log.append("all passed" if all_passed else "not all passed")
+    graded.log = "\n".join(log)
+    return graded
+
+
+def check_output(flag: str, path: str | None) -> None:
+    """--json, --csv: checked before the minutes of grading, written whole after."""
+    if path is None:
+        return
+    if os.path.isdir(path):
+        raise KitError(f"{flag} {path!r} is a folder; name a file")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+        raise KitError(f"{flag} {path!r}: its folder does not exist")
+
+
+def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
+              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None,
+              manifest: str | None = None, json_path: str | None = None, verbose: bool = False) -> int:
+    if manifest and functions:
+        raise KitError("--manifest and --functions both say what is graded; give one")
+    check_output("--json", json_path)
+    teacher, files = (load_manifest(manifest) if manifest else
+                      (Assignment(check_names(functions)) if functions else None, None))
+    if files is not None:
+        project_changed(teacher, files)
+    graded = grade_copy(directory, teacher, training, test_seconds, training_seconds, files, verbose)
+    print(graded.log, flush=True)
+    if json_path:
+        write_json_atomically(json_path, graded.results_json())
+    return 0 if graded.all_passed else 1
 
 
 def main() -> None:
@@ -391,12 +658,23 @@ def main() -> None:
     make = sub.add_parser("make", help="write a student copy with the chosen functions blanked")
     make.add_argument("--functions", nargs="+", required=True, help="names from `list`")
     make.add_argument("--out", required=True, help="a new folder for the student copy")
+    make.add_argument("--points", nargs="+", default=None, metavar="NAME=POINTS",
+                      help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given")
+    make.add_argument("--manifest", default=None, metavar="PATH",
+                      help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
+                           "the functions, the points and the sha256 of every file make wrote")
     grade = sub.add_parser("grade", help="grade a student copy")
     grade.add_argument("directory")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
     grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
+    grade.add_argument("--manifest", default=None,
+                       help="the teacher manifest make wrote (DIR.teacher.json): the functions and their points")
     grade.add_argument("--functions", nargs="+", default=None,
-                       help="the functions to grade (the teacher's record); without it, the copy's assignment.json")
+                       help="the functions to grade, 1 point each (without --manifest); without either, the copy's "
+                            "assignment.json")
+    grade.add_argument("--json", default=None, metavar="PATH",
+                       help="write the results in Gradescope's format (results.json): the score, and per function "
+                            "and the learning line its score, max_score and output")
     grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
                        help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
                             "ASSIGN_TEST_SECONDS sets the default)")
@@ -408,15 +686,13 @@ def main() -> None:
         if args.action == "list":
             cmd_list()
         elif args.action == "make":
-            cmd_make(args.functions, args.out)
+            cmd_make(args.functions, args.out, args.points, args.manifest)
         else:
-            global VERBOSE
-            VERBOSE = args.verbose
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
             sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds,
-                               args.functions))
+                               args.functions, args.manifest, args.json, args.verbose))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

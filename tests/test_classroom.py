@@ -1,6 +1,8 @@
 """The assignment kit: every exercise's tests fail on its blank and pass on the reference; a solved
 copy scores full marks; a wrong solution fails its function only; a hang is a failed line."""
 
+import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -65,12 +67,15 @@ def test_blank_fails_every_one_of_its_tests(exercise, tmp_path):
 
 def test_solved_copy_scores_full_marks(tmp_path):
     out = tmp_path / "student"
-    assert kit("make", "--functions", "shares_due", "--out", str(out)).returncode == 0
+    assert kit("make", "--functions", "shares_due", "--out", str(out), "--points", "shares_due=3", "learning=2").returncode == 0
     shutil.copy(os.path.join(ROOT, "maddpg_ps.py"), out / "maddpg_ps.py")  # the student writes the reference
-    result = kit("grade", str(out))
+    result = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--json", str(tmp_path / "r.json"))
     assert result.returncode == 0, result.stdout + result.stderr
     assert "shares_due" in result.stdout and "training run: maddpg_ps.py learns" in result.stdout
     assert "FAIL" not in result.stdout and result.stdout.strip().endswith("all passed")
+    results = json.loads((tmp_path / "r.json").read_text())  # the learning line has its own points
+    scores = {test["name"]: (test["score"], test["max_score"]) for test in results["tests"]}
+    assert scores["shares_due"] == (3, 3) and scores["learning"] == (2, 2) and results["score"] == 5
 
 
 def test_wrong_solution_fails_that_function_only_and_a_hang_is_a_failed_line(tmp_path):
@@ -236,3 +241,80 @@ def test_answers_hard_coded_to_the_hand_cases_fail(tmp_path):
     rows = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.split()}
     assert rows["critic_target"][1:] == ["1/2", "FAIL"] and rows["soft_update_"][1:] == ["1/2", "FAIL"], result.stdout
     assert "other_values_drawn_now" in result.stdout and "other_tau_drawn_now" in result.stdout
+
+
+def test_points_come_from_the_teachers_manifest_into_gradescope_json(tmp_path):
+    """make --points writes the points to a teacher manifest beside the copy (not into its
+    assignment.json); grade --manifest --json scores each function its points times the share of
+    its tests passed, whatever the copy's assignment.json says."""
+    out = tmp_path / "student"
+    made = kit("make", "--functions", "critic_target", "soft_update_", "--out", str(out),
+               "--points", "critic_target=3", "soft_update_=2", "learning=2")
+    assert made.returncode == 0, made.stderr
+    manifest_path = tmp_path / "student.teacher.json"  # the default: next to the copy, outside it
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["functions"] == ["critic_target", "soft_update_"]
+    assert manifest["points"] == {"critic_target": 3, "soft_update_": 2, "learning": 2}
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert sorted(manifest["files"]) == written
+    assert manifest["files"]["maddpg.py"] == hashlib.sha256((out / "maddpg.py").read_bytes()).hexdigest()
+    assert "points" not in json.loads((out / "assignment.json").read_text())
+    (out / "assignment.json").write_text('{"functions": ["critic_loss"]}')  # a student's edit: ignored
+
+    blank = kit("grade", str(out), "--manifest", str(manifest_path), "--skip-training", "--json", str(tmp_path / "blank.json"))
+    assert blank.returncode == 1, blank.stdout + blank.stderr
+    results = json.loads((tmp_path / "blank.json").read_text())
+    by_name = {test["name"]: test for test in results["tests"]}
+    assert results["score"] == 0 and "execution_time" in results
+    assert (by_name["critic_target"]["score"], by_name["critic_target"]["max_score"]) == (0, 3)
+    assert (by_name["soft_update_"]["score"], by_name["soft_update_"]["max_score"]) == (0, 2)
+    assert "critic_loss" not in by_name and "learning" not in by_name  # --skip-training: no learning line
+    assert "NotImplementedError" in by_name["critic_target"]["output"]
+
+    reference = assign.functions_of(os.path.join(ROOT, "maddpg.py"))["critic_target"]
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        lines = f.read().splitlines(keepends=True)
+    body = "".join(lines[reference.body[1].lineno - 1:reference.end_lineno])
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", body)  # solved
+        put_function(out, script, "soft_update_", "    with torch.no_grad():\n"  # tau fixed: half its tests
+                     "        for t, s in zip(target.parameters(), source.parameters()):\n"
+                     "            t.mul_(0.99).add_(0.01 * s)\n")
+    graded = kit("grade", str(out), "--manifest", str(manifest_path), "--skip-training", "--json", str(tmp_path / "r.json"))
+    results = json.loads((tmp_path / "r.json").read_text())
+    by_name = {test["name"]: test for test in results["tests"]}
+    assert by_name["critic_target"]["score"] == 3 and by_name["soft_update_"]["score"] == 1, graded.stdout
+    assert results["score"] == 4 and "score 4/5" in graded.stdout
+
+
+@pytest.mark.parametrize("points, message", [
+    (["foo=3"], "--points foo=3: foo is not among --functions"),
+    (["critic_target=x"], "--points critic_target=x: the points must be a number >= 0"),
+    (["soft_update_=1"], "--points soft_update_=1: soft_update_ is not among --functions"),
+    (["critic_target"], "--points critic_target: write NAME=POINTS"),
+    (["critic_target=1", "critic_target=2"], "--points names critic_target twice"),
+])
+def test_bad_points_are_one_line_and_write_nothing(points, message, tmp_path):
+    out = tmp_path / "student"
+    result = kit("make", "--functions", "critic_target", "--out", str(out), "--points", *points)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: " + message), result.stderr
+    assert not out.exists() and not (tmp_path / "student.teacher.json").exists()
+
+
+def test_bad_manifests_are_one_line(tmp_path):
+    out = tmp_path / "student"
+    (tmp_path / "student.teacher.json").write_text("{}")
+    result = kit("make", "--functions", "critic_target", "--out", str(out))  # would overwrite a manifest
+    assert result.returncode == 2 and "student.teacher.json exists" in result.stderr and not out.exists()
+    result = kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(out / "inside.json"))
+    assert result.returncode == 2 and "inside the copy" in result.stderr and not out.exists()
+    assert kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
+    for manifest, message in ((tmp_path / "nothing.json", "cannot read"), (tmp_path / "student.teacher.json", "is not a teacher manifest")):
+        result = kit("grade", str(out), "--manifest", str(manifest), "--skip-training", "--json", str(tmp_path / "r.json"))
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+        assert not (tmp_path / "r.json").exists()
+    result = kit("grade", str(out), "--manifest", str(tmp_path / "m.json"), "--functions", "critic_target")
+    assert result.returncode == 2 and "--manifest" in result.stderr and "--functions" in result.stderr
+
