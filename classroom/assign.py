@@ -5,6 +5,8 @@
                                                                       # also writes DIR.teacher.json, the teacher's
     python classroom/assign.py grade DIR --manifest DIR.teacher.json  # tests of the set functions, then learning
     python classroom/assign.py grade DIR --manifest DIR.teacher.json --json results.json   # Gradescope's format
+    python classroom/assign.py grade --submissions FOLDER --manifest DIR.teacher.json --jobs 2 --csv scores.csv
+                                                                      # a class: each subfolder one copy, a row each
 
 `make` writes a copy of the project into DIR in which each chosen function keeps its signature and
 docstring (with its equation) and its body is `raise NotImplementedError("exercise: ...")`, in
@@ -14,7 +16,8 @@ it for the teacher, with each part's points (1 unless --points) and the sha256 o
 wrote. `grade` runs the project's own hand-value tests of each set function against DIR's two
 scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own process with
 a time limit, then one short training run per script that must still learn (tests/test_learning.py),
-and prints a score table; it exits 0 only when all pass. A function scores its points times the
+and prints a score table; it exits 0 only when all pass (in every copy, for a class, whose bad folder
+is its own row). A function scores its points times the
 share of its tests passed; learning, its points times the share of training runs that learn;
 nothing scores when a script changed outside the exercise bodies."""
 
@@ -22,6 +25,8 @@ from __future__ import annotations
 
 import argparse
 import ast
+import csv
+import io
 import hashlib
 import json
 import math
@@ -31,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -347,18 +353,21 @@ def files_of(directory: str) -> dict[str, str]:
     return dict(sorted(found.items()))
 
 
-def write_json_atomically(path: str, value: object) -> None:
+def write_atomically(path: str, text: str) -> None:
     """The whole file or none of it: written beside `path`, then renamed onto it."""
     temporary = f"{path}.{os.getpid()}.tmp"
     try:
-        with open(temporary, "w") as f:
-            json.dump(value, f, indent=2)
-            f.write("\n")
+        with open(temporary, "w", newline="") as f:
+            f.write(text)
         os.replace(temporary, path)
     except OSError as error:
         if os.path.exists(temporary):
             os.remove(temporary)
         raise KitError(f"cannot write {path}: {error.strerror}") from None
+
+
+def write_json_atomically(path: str, value: object) -> None:
+    write_atomically(path, json.dumps(value, indent=2) + "\n")
 
 
 def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None) -> None:
@@ -434,6 +443,7 @@ class Scored:
     max_score: float
     output: str
     passed: bool
+    kind: str = "function"  # or "check" (no points), LEARNING
 
     def as_json(self) -> dict:
         return {"name": self.name, "score": self.score, "max_score": self.max_score,
@@ -577,7 +587,7 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
         change = changes.get(script)
         rows.append(Row(f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
                         [change] if change else []))
-        scored.append(Scored(f"{script}: only the exercises changed", 0, 0, change or "pass", change is None))
+        scored.append(Scored(f"{script}: only the exercises changed", 0, 0, change or "pass", change is None, "check"))
         all_passed &= change is None
     # a hook outside the bodies can make any test pass: then no test's result is worth points
     untrusted = f"0 points: {', '.join(changes)} changed outside the exercise bodies" if changes else ""
@@ -596,7 +606,7 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
         reason = "a function above fails its tests: the training runs would only use it"
         rows.append(Row("training runs", "-", "skipped", [reason]))
-        scored.append(Scored(LEARNING, 0, assignment.points_of(LEARNING), f"skipped: {reason}", False))
+        scored.append(Scored(LEARNING, 0, assignment.points_of(LEARNING), f"skipped: {reason}", False, LEARNING))
     elif training:
         scripts = sorted({script for exercise in assignment.exercises for script in scripts_defining(exercise.name)})
         learned = []
@@ -611,7 +621,7 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
         points = assignment.points_of(LEARNING)
         passed = sum(line.endswith(" learns") for line in learned)
         scored.append(Scored(LEARNING, 0 if untrusted else rounded(points * passed / len(scripts)), points,
-                             "\n".join(learned), passed == len(scripts)))
+                             "\n".join(learned), passed == len(scripts), LEARNING))
     log.append(f"{'function':40s} {'tests':7s} verdict")
     for row in rows:
         log.append(f"{row.name:40s} {row.tests:7s} {row.verdict}")
@@ -634,21 +644,93 @@ def check_output(flag: str, path: str | None) -> None:
         raise KitError(f"{flag} {path!r}: its folder does not exist")
 
 
-def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
+def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str, str]]:
+    """(name, folder) of each copy to grade: the folders given, or each subfolder of --submissions."""
+    if submissions and directories:
+        raise KitError("give the copies' folders or --submissions FOLDER, not both")
+    if submissions:
+        if not os.path.isdir(submissions):
+            raise KitError(f"--submissions {submissions!r} does not exist or is not a folder")
+        names = sorted(name for name in os.listdir(submissions)
+                       if os.path.isdir(os.path.join(submissions, name)) and not name.startswith("."))
+        if not names:
+            raise KitError(f"--submissions {submissions!r} has no subfolders; it holds one folder per submission")
+        return [(name, os.path.join(submissions, name)) for name in names]
+    if not directories:
+        raise KitError("give the copies to grade: DIR [DIR ...], or --submissions FOLDER")
+    return [(directory, directory) for directory in directories]
+
+
+def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
+    """One row per copy: its total, each function's score and learning's (empty: not graded),
+    whether it passed fully, and what stopped it."""
+    functions = list(dict.fromkeys(item.name for _, result, _ in graded if result
+                                   for item in result.scored if item.kind == "function"))
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(["submission", "total", "max_score", *functions, LEARNING, "passed", "note"])
+    for name, result, error in graded:
+        if result is None:
+            writer.writerow([name, 0, "", *[""] * len(functions), "", "no", error])
+            continue
+        by_name = {item.name: item.score for item in result.scored}
+        notes = [f"{item.name}: {item.output}" for item in result.scored if item.kind == "check" and not item.passed]
+        writer.writerow([name, result.score, result.max_score, *[by_name.get(f, "") for f in functions],
+                         by_name.get(LEARNING, ""), "yes" if result.all_passed else "no", "; ".join(notes)])
+    return text.getvalue()
+
+
+def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST_SECONDS,
               training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None,
-              manifest: str | None = None, json_path: str | None = None, verbose: bool = False) -> int:
+              manifest: str | None = None, json_path: str | None = None, verbose: bool = False,
+              submissions: str | None = None, jobs: int = 1, csv_path: str | None = None) -> int:
+    """Grade one copy (bad input: exit 2) or a class (a bad copy is its own row, the others go on);
+    exit 0 only when every copy passed fully."""
     if manifest and functions:
         raise KitError("--manifest and --functions both say what is graded; give one")
+    if jobs < 1:
+        raise KitError(f"--jobs must be >= 1, got {jobs}")
+    copies = copies_of(directories, submissions)
+    if json_path and len(copies) > 1:
+        raise KitError(f"--json writes one copy's results (Gradescope grades one at a time); {len(copies)} copies "
+                       "given: use --csv")
     check_output("--json", json_path)
+    check_output("--csv", csv_path)
     teacher, files = (load_manifest(manifest) if manifest else
                       (Assignment(check_names(functions)) if functions else None, None))
     if files is not None:
         project_changed(teacher, files)
-    graded = grade_copy(directory, teacher, training, test_seconds, training_seconds, files, verbose)
-    print(graded.log, flush=True)
+    if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
+        graded = [(copies[0][0], grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files,
+                                            verbose), "")]
+        print(graded[0][1].log, flush=True)
+    else:
+        print(f"grading {len(copies)} copies, {min(jobs, len(copies))} at a time", flush=True)
+
+        def grade_one(folder: str) -> tuple[Graded | None, str]:
+            try:
+                return grade_copy(folder, teacher, training, test_seconds, training_seconds, files, verbose), ""
+            except KitError as error:
+                return None, str(error)
+
+        done = {}
+        with ThreadPoolExecutor(max_workers=jobs) as pool:  # each copy's tests are processes: threads suffice
+            futures = {pool.submit(grade_one, folder): name for name, folder in copies}
+            for future in as_completed(futures):
+                name = futures[future]
+                done[name] = future.result()
+                result, error = done[name]
+                verdict = f"error: {error}" if result is None else (
+                    f"{result.score:g}/{result.max_score:g}, " + ("all passed" if result.all_passed else "not all passed"))
+                print(f"== {name}: {verdict}" + (f"\n{result.log}" if result else ""), flush=True)
+        graded = [(name, *done[name]) for name, _ in copies]
+        passed = sum(result is not None and result.all_passed for _, result, _ in graded)
+        print(f"{passed} of {len(copies)} copies passed fully")
     if json_path:
-        write_json_atomically(json_path, graded.results_json())
-    return 0 if graded.all_passed else 1
+        write_atomically(json_path, json.dumps(graded[0][1].results_json(), indent=2) + "\n")
+    if csv_path:
+        write_atomically(csv_path, scores_csv(graded))
+    return 0 if all(result is not None and result.all_passed for _, result, _ in graded) else 1
 
 
 def main() -> None:
@@ -663,8 +745,14 @@ def main() -> None:
     make.add_argument("--manifest", default=None, metavar="PATH",
                       help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
                            "the functions, the points and the sha256 of every file make wrote")
-    grade = sub.add_parser("grade", help="grade a student copy")
-    grade.add_argument("directory")
+    grade = sub.add_parser("grade", help="grade a student copy, or a class's")
+    grade.add_argument("directories", nargs="*", metavar="DIR", help="the copies to grade (several: a class)")
+    grade.add_argument("--submissions", default=None, metavar="FOLDER",
+                       help="grade each subfolder of FOLDER, one submission each (instead of DIR ...)")
+    grade.add_argument("--jobs", type=int, default=1, help="grade N copies at a time (default 1)")
+    grade.add_argument("--csv", default=None, metavar="PATH",
+                       help="write one row per copy: submission, total, max_score, each function's score, learning, "
+                            "passed, note")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
     grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
     grade.add_argument("--manifest", default=None,
@@ -691,8 +779,9 @@ def main() -> None:
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
-            sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds,
-                               args.functions, args.manifest, args.json, args.verbose))
+            sys.exit(cmd_grade(args.directories, not args.skip_training, args.test_seconds, args.training_seconds,
+                               args.functions, args.manifest, args.json, args.verbose, args.submissions, args.jobs,
+                               args.csv))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -1,6 +1,7 @@
 """The assignment kit: every exercise's tests fail on its blank and pass on the reference; a solved
 copy scores full marks; a wrong solution fails its function only; a hang is a failed line."""
 
+import csv
 import hashlib
 import json
 import os
@@ -318,3 +319,50 @@ def test_bad_manifests_are_one_line(tmp_path):
     result = kit("grade", str(out), "--manifest", str(tmp_path / "m.json"), "--functions", "critic_target")
     assert result.returncode == 2 and "--manifest" in result.stderr and "--functions" in result.stderr
 
+
+def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
+    """grade --submissions FOLDER (or DIR1 DIR2 ...) --jobs 2 --csv: one row per copy; exit 0 only
+    when every copy passed fully; a bad folder among them is reported on its row, the others graded."""
+    hw = tmp_path / "hw"
+    assert kit("make", "--functions", "critic_loss", "--out", str(hw), "--points", "critic_loss=2").returncode == 0
+    manifest = str(tmp_path / "hw.teacher.json")
+    submitted = tmp_path / "class"
+    for student, solved in (("alice", True), ("bob", False), ("dave", True)):
+        shutil.copytree(hw, submitted / student)
+        if solved:
+            for script in ("maddpg.py", "maddpg_ps.py"):
+                shutil.copy(os.path.join(ROOT, script), submitted / student / script)
+    (submitted / "notes.txt").write_text("not a submission")
+    scores = tmp_path / "scores.csv"
+    result = kit("grade", "--submissions", str(submitted), "--manifest", manifest, "--jobs", "2", "--skip-training",
+                 "--csv", str(scores))
+    assert result.returncode == 1, result.stdout + result.stderr
+    rows = list(csv.DictReader(scores.open()))
+    assert [row["submission"] for row in rows] == ["alice", "bob", "dave"]
+    assert list(rows[0])[:4] == ["submission", "total", "max_score", "critic_loss"] and "learning" in rows[0]
+    assert [(row["total"], row["critic_loss"], row["passed"]) for row in rows] == [
+        ("2", "2", "yes"), ("0", "0", "no"), ("2", "2", "yes")]
+    assert rows[0]["learning"] == ""  # --skip-training
+
+    both = kit("grade", str(submitted / "alice"), str(submitted / "dave"), "--manifest", manifest, "--jobs", "2",
+               "--skip-training")
+    assert both.returncode == 0, both.stdout + both.stderr
+
+    result = kit("grade", str(submitted / "alice"), str(tmp_path / "nothing"), "--manifest", manifest,
+                 "--skip-training", "--csv", str(scores))
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stdout + result.stderr
+    rows = {row["submission"]: row for row in csv.DictReader(scores.open())}
+    assert rows[str(submitted / "alice")]["total"] == "2" and rows[str(submitted / "alice")]["passed"] == "yes"
+    assert "does not exist" in rows[str(tmp_path / "nothing")]["note"] and rows[str(tmp_path / "nothing")]["passed"] == "no"
+
+
+def test_class_grading_bad_input_is_one_line(tmp_path):
+    for args, message in (([], "give the copies to grade"), (["--submissions", str(tmp_path / "none")], "does not exist"),
+                          (["--submissions", str(tmp_path)], "has no subfolders"),
+                          ([str(tmp_path), "--submissions", str(tmp_path)], "not both"),
+                          ([str(tmp_path), str(tmp_path), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
+                          ([str(tmp_path), "--jobs", "0"], "--jobs must be >= 1"),
+                          ([str(tmp_path), "--csv", str(tmp_path)], "--csv")):
+        result = kit("grade", *args, "--skip-training")
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], (args, result.stderr)
