@@ -1,6 +1,7 @@
 """The assignment kit: set the algorithm's steps as exercises, and grade a student's copy.
 
     python classroom/assign.py list                                   # the functions that can be set
+    python classroom/assign.py list --tests                           # the tests that grade each, what each checks
     python classroom/assign.py make --functions critic_target soft_update_ --out DIR --points critic_target=3 learning=2
                                                                       # also writes DIR.teacher.json, the teacher's
     python classroom/assign.py grade DIR --manifest DIR.teacher.json  # tests of the set functions, then learning
@@ -171,13 +172,67 @@ def check_names(names: list[str]) -> list[Exercise]:
     return [BY_NAME[name] for name in dict.fromkeys(names)]
 
 
-def cmd_list() -> None:
+def cmd_list(tests: bool = False) -> None:
+    if tests:
+        return list_tests()
     print(f"{'function':30s} {'where':36s} {'implements':80s} tests")
     for exercise in EXERCISES:
-        where = []
-        for script in scripts_defining(exercise.name):
-            where.append(f"{script}:{functions_of(os.path.join(ROOT, script))[exercise.name].lineno}")
-        print(f"{exercise.name:30s} {', '.join(where):36s} {exercise.implements:80s} {' '.join(exercise.tests)}")
+        print(f"{exercise.name:30s} {', '.join(places_of(exercise.name)):36s} {exercise.implements:80s} "
+              f"{' '.join(exercise.tests)}")
+
+
+def places_of(name: str, root: str = ROOT) -> list[str]:
+    return [f"{script}:{functions_of(os.path.join(root, script))[name].lineno}" for script in scripts_defining(name, root)]
+
+
+def reference_lines(name: str) -> list[str]:
+    """The lines of the reference bodies of `name` (after the docstring) that say something: what
+    list --tests must never print."""
+    lines = []
+    for script in scripts_defining(name):
+        with open(os.path.join(ROOT, script)) as f:
+            source = f.read().splitlines()
+        node = functions_of(os.path.join(ROOT, script))[name]
+        first = node.body[1] if len(node.body) > 1 and ast.get_docstring(node) is not None else node.body[0]
+        lines += [line.strip() for line in source[first.lineno - 1:node.end_lineno]
+                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+    return lines
+
+
+def tests_of_node(node: str) -> list[tuple[str, str]]:
+    """(node id, what it checks) of each test that a pytest node id names (a file: each of its
+    tests): the first paragraph of its docstring, else its first assertion."""
+    path, _, name = node.partition("::")
+    try:
+        with open(os.path.join(ROOT, path)) as f:
+            source = f.read()
+    except OSError as error:
+        raise KitError(f"cannot read {path}: {error.strerror}") from None
+    found = []
+    for function in ast.parse(source).body:
+        if not isinstance(function, ast.FunctionDef) or not function.name.startswith("test_") or name not in ("", function.name):
+            continue
+        docstring = ast.get_docstring(function)
+        if docstring:
+            what = " ".join(docstring.split("\n\n")[0].split())
+        else:
+            check = next((n for n in ast.walk(function) if isinstance(n, ast.Assert)), None)
+            what = f"checks: {ast.get_source_segment(source, check).splitlines()[0]}" if check else ""
+        found.append((f"{path}::{function.name}", what))
+    return found
+
+
+def list_tests() -> None:
+    """list --tests: for each function, the tests that grade it and what each checks; never a line
+    of a reference body (a test's description that quotes one is left out)."""
+    answers = [line for exercise in EXERCISES for line in reference_lines(exercise.name)]
+    for exercise in EXERCISES:
+        print(f"{exercise.name}  {', '.join(places_of(exercise.name))}  {exercise.implements}")
+        for node in exercise.tests:
+            for test, what in tests_of_node(node):
+                if any(answer in what for answer in answers):
+                    what = "(what it checks would quote the answer; see the test)"
+                print(f"    {test}\n        {what}")
 
 
 def check_out(out: str, create: bool = True) -> None:
@@ -736,7 +791,10 @@ def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True)
-    sub.add_parser("list", help="the functions that can be set as exercises")
+    listing = sub.add_parser("list", help="the functions that can be set as exercises")
+    listing.add_argument("--tests", action="store_true",
+                         help="for each function, the tests that grade it and what each checks (its docstring, else "
+                              "its first assertion; never the reference body)")
     make = sub.add_parser("make", help="write a student copy with the chosen functions blanked")
     make.add_argument("--functions", nargs="+", required=True, help="names from `list`")
     make.add_argument("--out", required=True, help="a new folder for the student copy")
@@ -772,7 +830,7 @@ def main() -> None:
     args = parser.parse_args()
     try:
         if args.action == "list":
-            cmd_list()
+            cmd_list(args.tests)
         elif args.action == "make":
             cmd_make(args.functions, args.out, args.points, args.manifest)
         else:

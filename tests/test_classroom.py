@@ -366,3 +366,33 @@ def test_class_grading_bad_input_is_one_line(tmp_path):
         result = kit("grade", *args, "--skip-training")
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], (args, result.stderr)
+
+
+def reference_body_lines(name):
+    """The lines of the reference bodies of `name` (after the docstring) that say something."""
+    lines = []
+    for script in assign.scripts_defining(name, ROOT):
+        with open(os.path.join(ROOT, script)) as f:
+            source = f.read().splitlines()
+        node = assign.functions_of(os.path.join(ROOT, script))[name]
+        lines += [line.strip() for line in source[node.body[1].lineno - 1:node.end_lineno]
+                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+    return lines
+
+
+def test_list_tests_shows_what_each_test_checks_without_the_answers():
+    result = kit("list", "--tests")
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    for exercise in assign.EXERCISES:
+        assert any(line.startswith(exercise.name + " ") for line in out.splitlines()), exercise.name
+        for node in exercise.tests:
+            assert node.split("::")[-1] in out if "::" in node else node in out
+        for line in reference_body_lines(exercise.name):
+            assert line not in out, (exercise.name, line)
+    assert "tests/test_policy_evolution.py::test_maddpg_updates_every_agent_once_in_order" in out  # a file's tests, one by one
+    lines = out.splitlines()
+    drawn = lines.index("    tests/test_units.py::test_critic_target_other_values_drawn_now")
+    assert lines[drawn + 1].strip().startswith("Values drawn afresh at each run")  # its docstring
+    hand = lines.index("    tests/test_units.py::test_critic_target_hand_values")
+    assert lines[hand + 1].strip().startswith("checks: assert ")  # no docstring: its first assertion
