@@ -20,7 +20,9 @@ a time limit, then one short training run per script that must still learn (test
 and prints a score table; it exits 0 only when all pass (in every copy, for a class, whose bad folder
 is its own row). A function scores its points times the
 share of its tests passed; learning, its points times the share of training runs that learn;
-nothing scores when a script changed outside the exercise bodies."""
+nothing scores when a script changed outside the exercise bodies. `make --core` sets only the paper's
+part of share_within_class_ (its soft update): noise, aligned critic columns and shared optimizer
+state are given in the copy (a helper that calls the student's update back), and graded no more."""
 
 from __future__ import annotations
 
@@ -63,6 +65,14 @@ class Exercise:
     # functions that would give the answer away (a fused twin on the hot path, a numpy copy of the
     # same step): in a student copy their bodies are replaced by these, which call the exercise
     twins: tuple[tuple[str, str], ...] = ()
+    # make --core: the tests of the paper's part alone (the others test what the copy then gives), what
+    # the student writes, the lines the body starts with (they hand the parts beyond the paper to
+    # `helper`, which calls the exercise back for the paper's part) and what they give, for the README
+    core: tuple[str, ...] = ()
+    core_implements: str = ""
+    given: str = ""
+    helper: str = ""
+    given_parts: str = ""
 
 
 ACT_NUMPY_THROUGH_THE_EXERCISE = """    hidden = obs[:, None, :]
@@ -73,6 +83,45 @@ ACT_NUMPY_THROUGH_THE_EXERCISE = """    hidden = obs[:, None, :]
     # the student copy acts through the exercise (the reference's numpy sampler is not in it)
     logits = torch.from_numpy(np.ascontiguousarray(hidden[:, 0, :], dtype=np.float32))
     return gumbel_softmax_sample(logits, action_parts, noise=rng is not None).numpy()
+"""
+
+
+# make --core share_within_class_: the student writes the paper's update; noise, aligned critic columns
+# and shared optimizer state (beyond the paper) are given, in a helper that builds what the sender
+# transmits to each receiver and lets the student's update move the receiver toward it
+SHARE_GIVEN = """    if noise_std > 0 or critic_columns is not None or optimizers is not None:  # given (make --core): keep this if
+        return share_within_class_extras_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns,
+                                          optimizers)
+"""
+SHARE_EXTRAS = """@torch.no_grad()
+def share_within_class_extras_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
+                               share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
+                               critic_columns: Optional[Callable[[int, int], torch.Tensor]],
+                               optimizers: Optional[dict[str, list[torch.optim.Optimizer]]]) -> None:
+    \"\"\"Given (make --core): the parts of a share beyond the paper, around your update. For each
+    network in share_nets and each receiver k: the receiver's Adam moments move like its parameters
+    (--share-optimizer-state, I6: share_adam_moments_), and what the sender transmits is built as a
+    network of its own, a shared critic's first-layer columns reordered for k's slot (--critic-slots
+    aligned, I8), then noise eps ~ N(0, noise_std^2) added (--share-noise). share_within_class_, the
+    paper's update alone, then moves k toward it.\"\"\"
+    import copy
+
+    for kind in share_nets:
+        for k in indices:
+            if k == source:
+                continue
+            receiving, sending = list(networks[kind][k].parameters()), list(networks[kind][source].parameters())
+            columns = critic_columns(source, k) if critic_columns is not None and kind.endswith("critic") else None
+            if optimizers is not None and kind in optimizers:
+                share_adam_moments_(optimizers[kind][k], receiving, optimizers[kind][source], sending, alpha, columns)
+            sent = copy.deepcopy(networks[kind][source])
+            for position, parameter in enumerate(sent.parameters()):
+                if position == 0 and columns is not None:
+                    parameter.copy_(parameter[:, columns])  # the first Linear's weight
+                if noise_std > 0:
+                    noise = rng.standard_normal(parameter.shape, dtype=np.float32) * noise_std
+                    parameter.add_(torch.from_numpy(noise).to(parameter.device))
+            share_within_class_({kind: [networks[kind][k], sent]}, [0, 1], 1, (kind,), alpha, 0.0, rng)  # yours
 """
 
 
@@ -112,7 +161,18 @@ EXERCISES = [
               "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
               "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
               "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
-              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically")),
+              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
+             core=("tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
+                   "tests/test_ps.py::test_alpha_zero_changes_nothing",
+                   "tests/test_ps.py::test_soft_sharing_hand_values",
+                   "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
+                   "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
+                   "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
+             core_implements="MADDPG-PS [Alg1 L13]-[Alg1 L15], the paper's update alone: theta_k <- a theta_i + "
+                             "(1 - a) theta_k for each network in share_nets",
+             given=SHARE_GIVEN, helper=SHARE_EXTRAS,
+             given_parts="the share noise (--share-noise), the aligned critic columns (--critic-slots aligned) and "
+                         "the shared optimizer state (--share-optimizer-state)"),
 ]
 BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
 
@@ -130,9 +190,13 @@ class Assignment:
     without one, the teacher's --functions or the copy's assignment.json at 1 point a part."""
     exercises: list[Exercise]
     points: dict[str, float] = field(default_factory=dict)  # function name, or LEARNING: its points (default 1)
+    core: bool = False  # make --core: the paper's part of each function that has one, the rest given
 
     def points_of(self, name: str) -> float:
         return self.points.get(name, 1.0)
+
+    def tests_of(self, exercise: Exercise) -> tuple[str, ...]:
+        return exercise.core if self.core and exercise.core else exercise.tests
 
 
 def functions_of(path: str) -> dict[str, ast.FunctionDef]:
@@ -170,6 +234,13 @@ def check_names(names: list[str]) -> list[Exercise]:
     if unknown or not names:
         raise KitError(f"unknown exercise {' '.join(unknown) or '(none given)'}; choose among: {', '.join(BY_NAME)}")
     return [BY_NAME[name] for name in dict.fromkeys(names)]
+
+
+def check_core(exercises: list[Exercise], core: bool) -> bool:
+    if core and not any(exercise.core for exercise in exercises):
+        having = ", ".join(e.name for e in EXERCISES if e.core)
+        raise KitError(f"--core sets the paper's part of a function that has one ({having}); none is among --functions")
+    return core
 
 
 def cmd_list(tests: bool = False) -> None:
@@ -229,10 +300,11 @@ def list_tests() -> None:
     for exercise in EXERCISES:
         print(f"{exercise.name}  {', '.join(places_of(exercise.name))}  {exercise.implements}")
         for node in exercise.tests:
+            beyond = "  (beyond the paper: not graded under make --core)" if exercise.core and node not in exercise.core else ""
             for test, what in tests_of_node(node):
                 if any(answer in what for answer in answers):
                     what = "(what it checks would quote the answer; see the test)"
-                print(f"    {test}\n        {what}")
+                print(f"    {test}{beyond}\n        {what}")
 
 
 def check_out(out: str, create: bool = True) -> None:
@@ -265,57 +337,78 @@ def copy_project(into: str, scripts_from: str = ROOT) -> None:
             shutil.copy2(source, os.path.join(into, item))
 
 
-def student_source(source: str, exercises: list[Exercise]) -> str:
+def student_source(source: str, exercises: list[Exercise], core: bool = False) -> str:
     """A script as a student copy holds it: each set function's body raises NotImplementedError,
-    and its twins (which would give the answer away) call the exercise."""
+    and its twins (which would give the answer away) call the exercise. With `core`, a function
+    that has a paper's part starts with the given lines, and its helper follows it."""
     for exercise in exercises:
         defined = functions_of_source(source)
         if exercise.name not in defined:
             continue
+        cored = core and bool(exercise.core)
         indent = " " * (defined[exercise.name].body[0].col_offset)
-        source = blank_function(source, exercise.name,
-                                f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
+        implements = exercise.core_implements if cored else exercise.implements
+        body = f'{indent}raise NotImplementedError("exercise: {exercise.name} ({implements})")\n'
+        source = blank_function(source, exercise.name, (exercise.given if cored else "") + body)
+        if cored:
+            lines = source.splitlines(keepends=True)
+            end = functions_of_source(source)[exercise.name].end_lineno
+            source = "".join(lines[:end]) + "\n\n" + exercise.helper + "".join(lines[end:])
         for twin, body in exercise.twins:
             if twin in functions_of_source(source):
                 source = blank_function(source, twin, body)
     return source
 
 
-def without_bodies(source: str, names: set[str]) -> ast.Module:
-    """The module with the bodies of the top-level functions `names` replaced by `pass`."""
+def without_bodies(source: str, names: set[str], given: set[str] = frozenset()) -> ast.Module:
+    """The module with the bodies of the top-level functions `names` replaced by `pass`; those in
+    `given` (make --core) keep the statement after their docstring, the given lines."""
     tree = ast.parse(source)
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name in names:
-            node.body = [ast.Pass()]
+            kept = node.body[1:] if ast.get_docstring(node) is not None else node.body
+            node.body = [*(kept[:1] if node.name in given else []), ast.Pass()]
     return tree
 
 
-def change_outside_exercises(student: str, reference: str, exercises: list[Exercise]) -> str | None:
+def change_outside_exercises(student: str, reference: str, exercises: list[Exercise], core: bool = False) -> str | None:
     """What a student changed in a script besides the bodies of the set functions (None: nothing):
-    an import-time hook, a patched helper, a changed test double would all be found here. Compared
-    with the script as `make` wrote it, from the teacher's copy of the project."""
+    an import-time hook, a patched helper, a changed test double, the given lines of a make --core
+    exercise would all be found here. Compared with the script as `make` wrote it, from the
+    teacher's copy of the project."""
     names = {exercise.name for exercise in exercises}
+    given = {exercise.name for exercise in exercises if core and exercise.core}
     try:
-        mine = without_bodies(student, names)
+        mine = without_bodies(student, names, given)
     except SyntaxError as error:
         return f"does not parse (line {error.lineno}: {error.msg})"
-    theirs = without_bodies(student_source(reference, exercises), names)
+    theirs = without_bodies(student_source(reference, exercises, core), names, given)
     if ast.dump(mine) == ast.dump(theirs):
         return None
-    for ours, given in zip(theirs.body, mine.body):
-        if ast.dump(ours) != ast.dump(given):
-            what = getattr(given, "name", type(given).__name__)
-            return f"changed outside the exercise bodies, at line {given.lineno} ({what})"
+    for ours, yours in zip(theirs.body, mine.body):
+        if ast.dump(ours) != ast.dump(yours):
+            what = getattr(yours, "name", type(yours).__name__)
+            if what in given and what == getattr(ours, "name", None) and ast.dump(ours.body[-1]) == ast.dump(yours.body[-1]) \
+                    and ast.dump(ours.args) == ast.dump(yours.args):
+                return f"the given first lines of {what} (make --core) changed, at line {yours.lineno}; keep them"
+            return f"changed outside the exercise bodies, at line {yours.lineno} ({what})"
     return "changed outside the exercise bodies (top-level statements added or removed)"
 
 
-def student_readme(exercises: list[Exercise], out: str) -> str:
+def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> str:
     """The copy's README: what to write and where, how to test it, how it is graded."""
-    rows = []
+    rows, given = [], []
     for exercise in exercises:
-        where = [f"{script}:{functions_of(os.path.join(out, script))[exercise.name].lineno}"
-                 for script in scripts_defining(exercise.name, out)]
-        rows.append(f"| `{exercise.name}` | {', '.join(where)} | {exercise.implements} |")
+        cored = core and bool(exercise.core)
+        rows.append(f"| `{exercise.name}` | {', '.join(places_of(exercise.name, out))} | "
+                    f"{exercise.core_implements if cored else exercise.implements} |")
+        if cored:
+            helper = functions_of_source(exercise.helper).popitem()[0]
+            graded = ", ".join(f"`{node.split('::')[-1]}`" for node in exercise.core)
+            given.append(f"`{exercise.name}`: write the paper's update only. The parts beyond the paper, "
+                         f"{exercise.given_parts}, are given: the `if` that starts the body hands them to "
+                         f"`{helper}` (just below it), which calls your function back for the update itself. "
+                         f"Keep that `if`. Graded by the tests of the paper's part: {graded}.")
     both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
     first = exercises[0].name
     return f"""# Your assignment
@@ -328,6 +421,8 @@ equation; the body now raises `NotImplementedError`.
 {chr(10).join(rows)}
 
 {"Write " + ", ".join(f"`{n}`" for n in both) + " in both scripts: each script holds its whole algorithm, so that a reader opens one file and sees all of it, and each script's tests and training run use its own copy." if both else ""}
+
+{chr(10).join(given)}
 
 Change nothing but these bodies: grading compares the rest of both scripts with the copy you were
 given, and a change elsewhere fails.
@@ -425,8 +520,10 @@ def write_json_atomically(path: str, value: object) -> None:
     write_atomically(path, json.dumps(value, indent=2) + "\n")
 
 
-def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None) -> None:
+def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None,
+             core: bool = False) -> None:
     exercises = check_names(names)
+    core = check_core(exercises, core)
     points = parse_points(points_specs or [], exercises)
     check_out(out, create=False)
     manifest = manifest_path_for(out, manifest)
@@ -436,20 +533,21 @@ def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, 
         for script in SCRIPTS:
             path = os.path.join(out, script)
             with open(path) as f:
-                source = student_source(f.read(), exercises)
+                source = student_source(f.read(), exercises, core)
             with open(path, "w") as f:
                 f.write(source)
         with open(os.path.join(out, "README.md"), "w") as f:
-            f.write(student_readme(exercises, out))
+            f.write(student_readme(exercises, out, core))
         with open(os.path.join(out, "assignment.json"), "w") as f:
-            json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
+            json.dump({"functions": [exercise.name for exercise in exercises], "core": core}, f, indent=2)
         # the teacher's record: what was set, what each part counts, and what make wrote
         write_json_atomically(manifest, {"copy": os.path.abspath(out), "functions": [e.name for e in exercises],
-                                         "points": points, "scoring": SCORING, "files": files_of(out)})
+                                         "core": core, "points": points, "scoring": SCORING, "files": files_of(out)})
     except (OSError, KitError) as error:  # nothing half-written: the folder was new or empty
         shutil.rmtree(out, ignore_errors=True)
         raise KitError(f"cannot write the copy to {out}: {getattr(error, 'strerror', None) or error}") from None
-    print(f"wrote a student copy to {out}: {', '.join(e.name for e in exercises)} to write; "
+    written = [f"{e.name} (the paper's part; the rest given)" if core and e.core else e.name for e in exercises]
+    print(f"wrote a student copy to {out}: {', '.join(written)} to write; "
           f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
           f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}")
 
@@ -546,10 +644,14 @@ def assignment_of(directory: str, teacher: Assignment | None) -> tuple[Assignmen
                        "or name the functions with --manifest or --functions")
     try:
         with open(path) as f:
-            exercises = check_names(json.load(f)["functions"])
-    except (ValueError, KeyError, TypeError):
+            recorded = json.load(f)
+        exercises = check_names(recorded["functions"])
+        core = recorded.get("core", False)
+        if not isinstance(core, bool):
+            raise TypeError
+    except (ValueError, KeyError, TypeError, AttributeError):
         raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
-    return Assignment(exercises), (f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
+    return Assignment(exercises, core=core), (f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
                                    "--manifest or --functions makes your list decide")
 
 
@@ -566,12 +668,15 @@ def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
         exercises = check_names(list(manifest["functions"]))
         points = {str(name): rounded(float(value)) for name, value in manifest["points"].items()}
         files = {str(name): str(digest) for name, digest in manifest["files"].items()}
+        core = manifest.get("core", False)
+        if not isinstance(core, bool):
+            raise TypeError
         if not set(points) <= {e.name for e in exercises} | {LEARNING} or not all(
                 math.isfinite(value) and value >= 0 for value in points.values()):
             raise ValueError
     except (KeyError, TypeError, ValueError, AttributeError):
         raise KitError(f"{path} is not a teacher manifest (make writes one: functions, points, files)") from None
-    return Assignment(exercises, points), files
+    return Assignment(exercises, points, core), files
 
 
 def changed_since_make(directory: str, files: dict[str, str]) -> list[str]:
@@ -594,7 +699,7 @@ def project_changed(teacher: Assignment, files: dict[str, str]) -> None:
     would write them today: a note if that is not what make wrote for this manifest."""
     for script in SCRIPTS:
         with open(os.path.join(ROOT, script)) as f:
-            today = hashlib.sha256(student_source(f.read(), teacher.exercises).encode()).hexdigest()
+            today = hashlib.sha256(student_source(f.read(), teacher.exercises, teacher.core).encode()).hexdigest()
         if script in files and files[script] != today:
             print(f"note: the project's {script} has changed since make wrote this manifest's copy; the check that "
                   "only the exercise bodies changed compares with today's", flush=True)
@@ -622,7 +727,7 @@ def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_
             changes[script] = f"cannot be read: {error.strerror}"
             continue
         with open(os.path.join(ROOT, script)) as f:
-            change = change_outside_exercises(student, f.read(), exercises)
+            change = change_outside_exercises(student, f.read(), exercises, assignment.core)
         if change is not None:
             changes[script] = change
     with tempfile.TemporaryDirectory() as grading:
@@ -647,11 +752,12 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
     # a hook outside the bodies can make any test pass: then no test's result is worth points
     untrusted = f"0 points: {', '.join(changes)} changed outside the exercise bodies" if changes else ""
     for exercise in assignment.exercises:
-        results = [run_pytest(directory, node, test_seconds, verbose) for node in exercise.tests]
+        tests = assignment.tests_of(exercise)  # make --core: the paper's part only
+        results = [run_pytest(directory, node, test_seconds, verbose) for node in tests]
         log.extend(whole for _, _, whole in results if whole)
         passed = sum(ok for ok, _, _ in results)
         failures = [detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
-                    for node, (ok, detail, _) in zip(exercise.tests, results) if not ok]
+                    for node, (ok, detail, _) in zip(tests, results) if not ok]
         rows.append(Row(exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
         points = assignment.points_of(exercise.name)
         output = "\n".join([f"{passed}/{len(results)} tests passed", *failures, *([untrusted] if untrusted else [])])
@@ -738,11 +844,14 @@ def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
 def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST_SECONDS,
               training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None,
               manifest: str | None = None, json_path: str | None = None, verbose: bool = False,
-              submissions: str | None = None, jobs: int = 1, csv_path: str | None = None) -> int:
+              submissions: str | None = None, jobs: int = 1, csv_path: str | None = None, core: bool = False) -> int:
     """Grade one copy (bad input: exit 2) or a class (a bad copy is its own row, the others go on);
     exit 0 only when every copy passed fully."""
     if manifest and functions:
         raise KitError("--manifest and --functions both say what is graded; give one")
+    if core and not functions:
+        raise KitError("--core goes with --functions (the manifest, or the copy's assignment.json, says whether the "
+                       "copy was made with make --core)")
     if jobs < 1:
         raise KitError(f"--jobs must be >= 1, got {jobs}")
     copies = copies_of(directories, submissions)
@@ -752,7 +861,8 @@ def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST
     check_output("--json", json_path)
     check_output("--csv", csv_path)
     teacher, files = (load_manifest(manifest) if manifest else
-                      (Assignment(check_names(functions)) if functions else None, None))
+                      (Assignment(check_names(functions), core=check_core(check_names(functions), core))
+                       if functions else None, None))
     if files is not None:
         project_changed(teacher, files)
     if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
@@ -800,6 +910,10 @@ def main() -> None:
     make.add_argument("--out", required=True, help="a new folder for the student copy")
     make.add_argument("--points", nargs="+", default=None, metavar="NAME=POINTS",
                       help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given")
+    make.add_argument("--core", action="store_true",
+                      help="set only the paper's part of a function that goes beyond it (share_within_class_: the "
+                           "soft update; its noise, aligned critic columns and optimizer state are given in the copy, "
+                           "and their tests not graded)")
     make.add_argument("--manifest", default=None, metavar="PATH",
                       help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
                            "the functions, the points and the sha256 of every file make wrote")
@@ -818,6 +932,8 @@ def main() -> None:
     grade.add_argument("--functions", nargs="+", default=None,
                        help="the functions to grade, 1 point each (without --manifest); without either, the copy's "
                             "assignment.json")
+    grade.add_argument("--core", action="store_true",
+                       help="with --functions: the copies were made with make --core")
     grade.add_argument("--json", default=None, metavar="PATH",
                        help="write the results in Gradescope's format (results.json): the score, and per function "
                             "and the learning line its score, max_score and output")
@@ -832,14 +948,14 @@ def main() -> None:
         if args.action == "list":
             cmd_list(args.tests)
         elif args.action == "make":
-            cmd_make(args.functions, args.out, args.points, args.manifest)
+            cmd_make(args.functions, args.out, args.points, args.manifest, args.core)
         else:
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
             sys.exit(cmd_grade(args.directories, not args.skip_training, args.test_seconds, args.training_seconds,
                                args.functions, args.manifest, args.json, args.verbose, args.submissions, args.jobs,
-                               args.csv))
+                               args.csv, args.core))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

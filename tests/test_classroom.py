@@ -396,3 +396,65 @@ def test_list_tests_shows_what_each_test_checks_without_the_answers():
     assert lines[drawn + 1].strip().startswith("Values drawn afresh at each run")  # its docstring
     hand = lines.index("    tests/test_units.py::test_critic_target_hand_values")
     assert lines[hand + 1].strip().startswith("checks: assert ")  # no docstring: its first assertion
+
+
+SHARE = "share_within_class_"
+PAPERS_SHARE = ("    for kind in share_nets:\n"
+                "        for k in indices:\n"
+                "            if k != source:\n"
+                "                for received, sent in zip(networks[kind][k].parameters(), networks[kind][source].parameters()):\n"
+                "                    received.lerp_(sent, alpha)\n")
+
+
+def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
+    """make --core: a student asked for the paper's soft share writes only that; the noise, the
+    aligned critic columns and the shared optimizer state are given in the copy (and work with the
+    student's update), and their tests are not counted."""
+    exercise = assign.BY_NAME[SHARE]
+    extras = [node for node in exercise.tests if node not in exercise.core]
+    assert len(exercise.core) == 6 and [node.split("::")[1] for node in extras] == [
+        "test_share_noise_is_added_to_what_each_agent_receives", "test_aligned_critic_columns_swap_the_two_agents_slots",
+        "test_shared_optimizer_state_moves_like_the_parameters"]
+    out = tmp_path / "student"
+    made = kit("make", "--functions", SHARE, "--core", "--out", str(out), "--points", f"{SHARE}=4")
+    assert made.returncode == 0, made.stderr
+    assert json.loads((out / "assignment.json").read_text())["core"] is True
+    assert json.loads((tmp_path / "student.teacher.json").read_text())["core"] is True
+    readme = (out / "README.md").read_text()
+    assert "given" in readme and "share_within_class_extras_" in readme and "--share-noise" in readme
+    blank = pytest_in(out, list(exercise.core))
+    assert blank.returncode == 1 and "6 failed" in blank.stdout.splitlines()[-1], blank.stdout[-2000:]
+
+    put_function(out, "maddpg_ps.py", SHARE, exercise.given + PAPERS_SHARE)  # the given lines kept, the paper's update
+    given_parts = pytest_in(out, extras)  # the copy runs the parts beyond the paper through the student's update
+    assert given_parts.returncode == 0, given_parts.stdout[-2000:]
+    graded = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--skip-training",
+                 "--json", str(tmp_path / "r.json"))
+    assert graded.returncode == 0, graded.stdout + graded.stderr
+    row = next(line for line in graded.stdout.splitlines() if line.startswith(SHARE + " "))
+    assert row.split()[1:] == ["6/6", "pass"] and not any(node.split("::")[1] in graded.stdout for node in extras)
+    (entry,) = [test for test in json.loads((tmp_path / "r.json").read_text())["tests"] if test["name"] == SHARE]
+    assert entry["score"] == entry["max_score"] == 4
+    # the teacher's --functions with --core grades the same; the student's update without the given lines is a change
+    graded = kit("grade", str(out), "--functions", SHARE, "--core", "--skip-training")
+    assert graded.returncode == 0, graded.stdout + graded.stderr
+    with open(out / "maddpg_ps.py") as f:
+        solved = f.read()
+    with open(os.path.join(ROOT, "maddpg_ps.py")) as f:
+        reference = f.read()
+    assert assign.change_outside_exercises(solved, reference, [exercise], core=True) is None
+    dropped = assign.blank_function(solved, SHARE, PAPERS_SHARE)
+    assert "the given first lines of share_within_class_" in assign.change_outside_exercises(dropped, reference, [exercise], core=True)
+    listing = kit("list", "--tests").stdout.splitlines()
+    assert all(any(line.strip().startswith(node) and "beyond the paper" in line for line in listing) for node in extras)
+
+
+def test_core_bad_input_is_one_line(tmp_path):
+    out = tmp_path / "student"
+    result = kit("make", "--functions", "critic_target", "--core", "--out", str(out))
+    assert result.returncode == 2 and "--core" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "student.teacher.json").exists()
+    assert kit("make", "--functions", SHARE, "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
+    for args in (["--core"], ["--core", "--manifest", str(tmp_path / "m.json")]):
+        result = kit("grade", str(out), *args, "--skip-training")
+        assert result.returncode == 2 and "--core" in result.stderr and "Traceback" not in result.stderr, result.stderr
