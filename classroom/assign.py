@@ -410,7 +410,12 @@ def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> s
                          f"`{helper}` (just below it), which calls your function back for the update itself. "
                          f"Keep that `if`. Graded by the tests of the paper's part: {graded}.")
     both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
-    first = exercises[0].name
+    commands = []
+    for exercise in exercises:  # -k NAME where every graded test's name holds the function's, else the tests
+        tests = Assignment(exercises, core=core).tests_of(exercise)
+        command = f"-k {exercise.name}" if all(exercise.name in node for node in tests) else " ".join(tests)
+        both_scripts = ", in both scripts" if len(scripts_defining(exercise.name, out)) == 2 else ""
+        commands.append(f"    pytest {command}    # {exercise.name}'s tests, as graded{both_scripts}")
     return f"""# Your assignment
 
 Write the body of each function below. Each keeps its signature and its docstring, which gives the
@@ -430,7 +435,7 @@ given, and a change elsewhere fails.
 ## Testing your work
 
     pip install -r requirements.txt
-    pytest -k {first}             # the hand-value tests of one function, in both scripts
+{chr(10).join(commands)}
     pytest tests/test_units.py    # every step's tests
 
 A failing test names its script in brackets (`[maddpg]`, `[maddpg_ps]`) and shows the assertion.

@@ -5,6 +5,7 @@ import csv
 import hashlib
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -458,3 +459,22 @@ def test_core_bad_input_is_one_line(tmp_path):
     for args in (["--core"], ["--core", "--manifest", str(tmp_path / "m.json")]):
         result = kit("grade", str(out), *args, "--skip-training")
         assert result.returncode == 2 and "--core" in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+def test_the_readme_runs_each_functions_graded_tests(tmp_path):
+    """`pytest -k share_within_class_` (or gumbel_softmax_sample, clip_grad_norm_per_tensor_) selected
+    no test: no test's name holds the function's. The README gives a command per function that runs
+    the tests it is graded by (under --core, the paper's part)."""
+    out = tmp_path / "student"
+    names = ("critic_target", "gumbel_softmax_sample", SHARE)
+    assert kit("make", "--functions", *names, "--core", "--out", str(out)).returncode == 0
+    readme = (out / "README.md").read_text()
+    for name in names:
+        (line,) = [line for line in readme.splitlines() if line.strip().startswith("pytest ") and f"# {name}'s tests" in line]
+        args = shlex.split(line.split("#")[0])[1:]
+        collected = pytest_in(out, ["--collect-only", *args]).stdout.splitlines()
+        graded = assign.Assignment([assign.BY_NAME[name]], core=True).tests_of(assign.BY_NAME[name])
+        assert {test.split("[")[0] for test in collected if "::" in test} >= set(graded), (name, line, collected[-3:])
+        if name == SHARE:
+            assert not any("share_noise" in test for test in collected)
+    assert "pytest -k critic_target" in readme
