@@ -717,6 +717,8 @@ def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_
     the copy's assignment.json does, which a student can edit: the line before the table says so."""
     started = time.monotonic()
     assignment, note = assignment_of(directory, teacher)
+    if not any(os.path.isfile(os.path.join(directory, script)) for script in SCRIPTS):
+        raise KitError(f"{directory!r} holds neither {' nor '.join(SCRIPTS)}: not a student copy")
     exercises = assignment.exercises
     log = [note] if note else []
     if files is not None:
@@ -824,7 +826,7 @@ def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str
         return [(name, os.path.join(submissions, name)) for name in names]
     if not directories:
         raise KitError("give the copies to grade: DIR [DIR ...], or --submissions FOLDER")
-    return [(directory, directory) for directory in directories]
+    return [(directory, directory) for directory in dict.fromkeys(directories)]
 
 
 def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:

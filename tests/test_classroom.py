@@ -334,15 +334,17 @@ def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
             for script in ("maddpg.py", "maddpg_ps.py"):
                 shutil.copy(os.path.join(ROOT, script), submitted / student / script)
     (submitted / "notes.txt").write_text("not a submission")
+    (submitted / "eve").mkdir()  # a folder that is not a copy: its row says so
     scores = tmp_path / "scores.csv"
     result = kit("grade", "--submissions", str(submitted), "--manifest", manifest, "--jobs", "2", "--skip-training",
                  "--csv", str(scores))
     assert result.returncode == 1, result.stdout + result.stderr
     rows = list(csv.DictReader(scores.open()))
-    assert [row["submission"] for row in rows] == ["alice", "bob", "dave"]
+    assert [row["submission"] for row in rows] == ["alice", "bob", "dave", "eve"]
     assert list(rows[0])[:4] == ["submission", "total", "max_score", "critic_loss"] and "learning" in rows[0]
     assert [(row["total"], row["critic_loss"], row["passed"]) for row in rows] == [
-        ("2", "2", "yes"), ("0", "0", "no"), ("2", "2", "yes")]
+        ("2", "2", "yes"), ("0", "0", "no"), ("2", "2", "yes"), ("0", "", "no")]
+    assert "not a student copy" in rows[3]["note"] and "== eve: error:" in result.stdout
     assert rows[0]["learning"] == ""  # --skip-training
 
     both = kit("grade", str(submitted / "alice"), str(submitted / "dave"), "--manifest", manifest, "--jobs", "2",
