@@ -17,12 +17,12 @@ it for the teacher, with each part's points (1 unless --points) and the sha256 o
 wrote. `grade` runs the project's own hand-value tests of each set function against DIR's two
 scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own process with
 a time limit, then one short training run per script that must still learn (tests/test_learning.py),
-and prints a score table; it exits 0 only when all pass (in every copy, for a class, whose bad folder
-is its own row). A function scores its points times the
-share of its tests passed; learning, its points times the share of training runs that learn;
-nothing scores when a script changed outside the exercise bodies. `make --core` sets only the paper's
-part of share_within_class_ (its soft update): noise, aligned critic columns and shared optimizer
-state are given in the copy (a helper that calls the student's update back), and graded no more."""
+and prints a score table; it exits 0 only when all pass (for a class: in every copy; a bad folder
+is its own row). A function scores its points times the share of its tests passed; learning, its
+points times the share of training runs that learn; nothing scores when a script changed outside
+the exercise bodies. `make --core` sets only the paper's part of share_within_class_ (its soft
+update): noise, aligned critic columns and shared optimizer state are given in the copy (a helper
+that calls the student's update back), and their tests are not graded."""
 
 from __future__ import annotations
 
@@ -928,22 +928,23 @@ def main() -> None:
     grade.add_argument("directories", nargs="*", metavar="DIR", help="the copies to grade (several: a class)")
     grade.add_argument("--submissions", default=None, metavar="FOLDER",
                        help="grade each subfolder of FOLDER, one submission each (instead of DIR ...)")
-    grade.add_argument("--jobs", type=int, default=1, help="grade N copies at a time (default 1)")
+    grade.add_argument("--jobs", type=int, default=1, metavar="N", help="grade N copies at a time (default 1)")
     grade.add_argument("--csv", default=None, metavar="PATH",
                        help="write one row per copy: submission, total, max_score, each function's score, learning, "
                             "passed, note")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
     grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
-    grade.add_argument("--manifest", default=None,
-                       help="the teacher manifest make wrote (DIR.teacher.json): the functions and their points")
+    grade.add_argument("--manifest", default=None, metavar="PATH",
+                       help="the teacher manifest make wrote (DIR.teacher.json): the functions, their points, --core")
     grade.add_argument("--functions", nargs="+", default=None,
                        help="the functions to grade, 1 point each (without --manifest); without either, the copy's "
                             "assignment.json")
     grade.add_argument("--core", action="store_true",
                        help="with --functions: the copies were made with make --core")
     grade.add_argument("--json", default=None, metavar="PATH",
-                       help="write the results in Gradescope's format (results.json): the score, and per function "
-                            "and the learning line its score, max_score and output")
+                       help="write one copy's results in Gradescope's format (results.json): the score, and per "
+                            "function and the learning line its score, max_score and output; a function scores its "
+                            "points times the share of its tests passed")
     grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
                        help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
                             "ASSIGN_TEST_SECONDS sets the default)")
