@@ -29,8 +29,8 @@ from __future__ import annotations
 import argparse
 import ast
 import csv
-import io
 import hashlib
+import io
 import json
 import math
 import os
