@@ -363,7 +363,7 @@ def test_class_grading_bad_input_is_one_line(tmp_path):
     for args, message in (([], "give the copies to grade"), (["--submissions", str(tmp_path / "none")], "does not exist"),
                           (["--submissions", str(tmp_path)], "has no subfolders"),
                           ([str(tmp_path), "--submissions", str(tmp_path)], "not both"),
-                          ([str(tmp_path), str(tmp_path), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
+                          ([str(tmp_path), str(tmp_path / "other"), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
                           ([str(tmp_path), "--jobs", "0"], "--jobs must be >= 1"),
                           ([str(tmp_path), "--csv", str(tmp_path)], "--csv")):
         result = kit("grade", *args, "--skip-training")
