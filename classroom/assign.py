@@ -1,29 +1,46 @@
 """The assignment kit: set the algorithm's steps as exercises, and grade a student's copy.
 
     python classroom/assign.py list                                   # the functions that can be set
-    python classroom/assign.py make --functions critic_target share_within_class_ --out DIR
-    python classroom/assign.py grade DIR                              # tests of the set functions, then learning
+    python classroom/assign.py list --tests                           # the tests that grade each, what each checks
+    python classroom/assign.py make --functions critic_target soft_update_ --out DIR --points critic_target=3 learning=2
+                                                                      # also writes DIR.teacher.json, the teacher's
+    python classroom/assign.py grade DIR --manifest DIR.teacher.json  # tests of the set functions, then learning
+    python classroom/assign.py grade DIR --manifest DIR.teacher.json --json results.json   # Gradescope's format
+    python classroom/assign.py grade --submissions FOLDER --manifest DIR.teacher.json --jobs 2 --csv scores.csv
+                                                                      # a class: each subfolder one copy, a row each
 
 `make` writes a copy of the project into DIR in which each chosen function keeps its signature and
 docstring (with its equation) and its body is `raise NotImplementedError("exercise: ...")`, in
 maddpg.py and maddpg_ps.py alike, so that the sibling file does not hold the answer. DIR/assignment.json
-records what was set. `grade` runs the project's own hand-value tests of each set function against
-DIR's two scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own
-process with a time limit, then one short training run per script that must still learn
-(tests/test_learning.py), and prints a score table; it exits 0 only when all pass.
-"""
+records what was set; the teacher manifest (DIR.teacher.json next to DIR, or --manifest PATH) records
+it for the teacher, with each part's points (1 unless --points) and the sha256 of every file make
+wrote. `grade` runs the project's own hand-value tests of each set function against DIR's two
+scripts (in a fresh folder: edits to DIR's tests do not count), each test in its own process with
+a time limit, then one short training run per script that must still learn (tests/test_learning.py),
+and prints a score table; it exits 0 only when all pass (for a class: in every copy; a bad folder
+is its own row). A function scores its points times the share of its tests passed; learning, its
+points times the share of training runs that learn; nothing scores when a script changed outside
+the exercise bodies. `make --core` sets only the paper's part of share_within_class_ (its soft
+update): noise, aligned critic columns and shared optimizer state are given in the copy (a helper
+that calls the student's update back), and their tests are not graded."""
 
 from __future__ import annotations
 
 import argparse
 import ast
+import csv
+import hashlib
+import io
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
@@ -48,6 +65,14 @@ class Exercise:
     # functions that would give the answer away (a fused twin on the hot path, a numpy copy of the
     # same step): in a student copy their bodies are replaced by these, which call the exercise
     twins: tuple[tuple[str, str], ...] = ()
+    # make --core: the tests of the paper's part alone (the others test what the copy then gives), what
+    # the student writes, the lines the body starts with (they hand the parts beyond the paper to
+    # `helper`, which calls the exercise back for the paper's part) and what they give, for the README
+    core: tuple[str, ...] = ()
+    core_implements: str = ""
+    given: str = ""
+    helper: str = ""
+    given_parts: str = ""
 
 
 ACT_NUMPY_THROUGH_THE_EXERCISE = """    hidden = obs[:, None, :]
@@ -58,6 +83,45 @@ ACT_NUMPY_THROUGH_THE_EXERCISE = """    hidden = obs[:, None, :]
     # the student copy acts through the exercise (the reference's numpy sampler is not in it)
     logits = torch.from_numpy(np.ascontiguousarray(hidden[:, 0, :], dtype=np.float32))
     return gumbel_softmax_sample(logits, action_parts, noise=rng is not None).numpy()
+"""
+
+
+# make --core share_within_class_: the student writes the paper's update; noise, aligned critic columns
+# and shared optimizer state (beyond the paper) are given, in a helper that builds what the sender
+# transmits to each receiver and lets the student's update move the receiver toward it
+SHARE_GIVEN = """    if noise_std > 0 or critic_columns is not None or optimizers is not None:  # given (make --core): keep this if
+        return share_within_class_extras_(networks, indices, source, share_nets, alpha, noise_std, rng, critic_columns,
+                                          optimizers)
+"""
+SHARE_EXTRAS = """@torch.no_grad()
+def share_within_class_extras_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
+                               share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
+                               critic_columns: Optional[Callable[[int, int], torch.Tensor]],
+                               optimizers: Optional[dict[str, list[torch.optim.Optimizer]]]) -> None:
+    \"\"\"Given (make --core): the parts of a share beyond the paper, around your update. For each
+    network in share_nets and each receiver k: the receiver's Adam moments move like its parameters
+    (--share-optimizer-state, I6: share_adam_moments_), and what the sender transmits is built as a
+    network of its own, a shared critic's first-layer columns reordered for k's slot (--critic-slots
+    aligned, I8), then noise eps ~ N(0, noise_std^2) added (--share-noise). share_within_class_, the
+    paper's update alone, then moves k toward it.\"\"\"
+    import copy
+
+    for kind in share_nets:
+        for k in indices:
+            if k == source:
+                continue
+            receiving, sending = list(networks[kind][k].parameters()), list(networks[kind][source].parameters())
+            columns = critic_columns(source, k) if critic_columns is not None and kind.endswith("critic") else None
+            if optimizers is not None and kind in optimizers:
+                share_adam_moments_(optimizers[kind][k], receiving, optimizers[kind][source], sending, alpha, columns)
+            sent = copy.deepcopy(networks[kind][source])
+            for position, parameter in enumerate(sent.parameters()):
+                if position == 0 and columns is not None:
+                    parameter.copy_(parameter[:, columns])  # the first Linear's weight
+                if noise_std > 0:
+                    noise = rng.standard_normal(parameter.shape, dtype=np.float32) * noise_std
+                    parameter.add_(torch.from_numpy(noise).to(parameter.device))
+            share_within_class_({kind: [networks[kind][k], sent]}, [0, 1], 1, (kind,), alpha, 0.0, rng)  # yours
 """
 
 
@@ -97,13 +161,42 @@ EXERCISES = [
               "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
               "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
               "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
-              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically")),
+              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
+             core=("tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
+                   "tests/test_ps.py::test_alpha_zero_changes_nothing",
+                   "tests/test_ps.py::test_soft_sharing_hand_values",
+                   "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
+                   "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
+                   "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
+             core_implements="MADDPG-PS [Alg1 L13]-[Alg1 L15], the paper's update alone: theta_k <- a theta_i + "
+                             "(1 - a) theta_k for each network in share_nets",
+             given=SHARE_GIVEN, helper=SHARE_EXTRAS,
+             given_parts="the share noise (--share-noise), the aligned critic columns (--critic-slots aligned) and "
+                         "the shared optimizer state (--share-optimizer-state)"),
 ]
 BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
 
 
 class KitError(ValueError):
     """Bad input: one line, exit status 2."""
+
+
+LEARNING = "learning"  # the training runs' line in the score, with points of its own (make --points learning=2)
+
+
+@dataclass
+class Assignment:
+    """What is graded and how much each part counts: the teacher's record (make's manifest), or,
+    without one, the teacher's --functions or the copy's assignment.json at 1 point a part."""
+    exercises: list[Exercise]
+    points: dict[str, float] = field(default_factory=dict)  # function name, or LEARNING: its points (default 1)
+    core: bool = False  # make --core: the paper's part of each function that has one, the rest given
+
+    def points_of(self, name: str) -> float:
+        return self.points.get(name, 1.0)
+
+    def tests_of(self, exercise: Exercise) -> tuple[str, ...]:
+        return exercise.core if self.core and exercise.core else exercise.tests
 
 
 def functions_of(path: str) -> dict[str, ast.FunctionDef]:
@@ -143,16 +236,78 @@ def check_names(names: list[str]) -> list[Exercise]:
     return [BY_NAME[name] for name in dict.fromkeys(names)]
 
 
-def cmd_list() -> None:
+def check_core(exercises: list[Exercise], core: bool) -> bool:
+    if core and not any(exercise.core for exercise in exercises):
+        having = ", ".join(e.name for e in EXERCISES if e.core)
+        raise KitError(f"--core sets the paper's part of a function that has one ({having}); none is among --functions")
+    return core
+
+
+def cmd_list(tests: bool = False) -> None:
+    if tests:
+        return list_tests()
     print(f"{'function':30s} {'where':36s} {'implements':80s} tests")
     for exercise in EXERCISES:
-        where = []
-        for script in scripts_defining(exercise.name):
-            where.append(f"{script}:{functions_of(os.path.join(ROOT, script))[exercise.name].lineno}")
-        print(f"{exercise.name:30s} {', '.join(where):36s} {exercise.implements:80s} {' '.join(exercise.tests)}")
+        print(f"{exercise.name:30s} {', '.join(places_of(exercise.name)):36s} {exercise.implements:80s} "
+              f"{' '.join(exercise.tests)}")
 
 
-def check_out(out: str) -> None:
+def places_of(name: str, root: str = ROOT) -> list[str]:
+    return [f"{script}:{functions_of(os.path.join(root, script))[name].lineno}" for script in scripts_defining(name, root)]
+
+
+def reference_lines(name: str) -> list[str]:
+    """The lines of the reference bodies of `name` (after the docstring) that say something: what
+    list --tests must never print."""
+    lines = []
+    for script in scripts_defining(name):
+        with open(os.path.join(ROOT, script)) as f:
+            source = f.read().splitlines()
+        node = functions_of(os.path.join(ROOT, script))[name]
+        first = node.body[1] if len(node.body) > 1 and ast.get_docstring(node) is not None else node.body[0]
+        lines += [line.strip() for line in source[first.lineno - 1:node.end_lineno]
+                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+    return lines
+
+
+def tests_of_node(node: str) -> list[tuple[str, str]]:
+    """(node id, what it checks) of each test that a pytest node id names (a file: each of its
+    tests): the first paragraph of its docstring, else its first assertion."""
+    path, _, name = node.partition("::")
+    try:
+        with open(os.path.join(ROOT, path)) as f:
+            source = f.read()
+    except OSError as error:
+        raise KitError(f"cannot read {path}: {error.strerror}") from None
+    found = []
+    for function in ast.parse(source).body:
+        if not isinstance(function, ast.FunctionDef) or not function.name.startswith("test_") or name not in ("", function.name):
+            continue
+        docstring = ast.get_docstring(function)
+        if docstring:
+            what = " ".join(docstring.split("\n\n")[0].split())
+        else:
+            check = next((n for n in ast.walk(function) if isinstance(n, ast.Assert)), None)
+            what = f"checks: {ast.get_source_segment(source, check).splitlines()[0]}" if check else ""
+        found.append((f"{path}::{function.name}", what))
+    return found
+
+
+def list_tests() -> None:
+    """list --tests: for each function, the tests that grade it and what each checks; never a line
+    of a reference body (a test's description that quotes one is left out)."""
+    answers = [line for exercise in EXERCISES for line in reference_lines(exercise.name)]
+    for exercise in EXERCISES:
+        print(f"{exercise.name}  {', '.join(places_of(exercise.name))}  {exercise.implements}")
+        for node in exercise.tests:
+            beyond = "  (beyond the paper: not graded under make --core)" if exercise.core and node not in exercise.core else ""
+            for test, what in tests_of_node(node):
+                if any(answer in what for answer in answers):
+                    what = "(what it checks would quote the answer; see the test)"
+                print(f"    {test}{beyond}\n        {what}")
+
+
+def check_out(out: str, create: bool = True) -> None:
     """--out must be a new or empty folder outside the project (a copy inside it would copy itself)."""
     real, root = os.path.realpath(out), os.path.realpath(ROOT)
     if real == root or real.startswith(root + os.sep):
@@ -161,6 +316,8 @@ def check_out(out: str) -> None:
         raise KitError(f"--out {out!r} is a file; name a new folder")
     if os.path.isdir(out) and os.listdir(out):
         raise KitError(f"--out {out!r} exists and is not empty; name a new folder")
+    if not create:
+        return
     try:
         os.makedirs(out, exist_ok=True)
     except OSError as error:
@@ -180,59 +337,85 @@ def copy_project(into: str, scripts_from: str = ROOT) -> None:
             shutil.copy2(source, os.path.join(into, item))
 
 
-def student_source(source: str, exercises: list[Exercise]) -> str:
+def student_source(source: str, exercises: list[Exercise], core: bool = False) -> str:
     """A script as a student copy holds it: each set function's body raises NotImplementedError,
-    and its twins (which would give the answer away) call the exercise."""
+    and its twins (which would give the answer away) call the exercise. With `core`, a function
+    that has a paper's part starts with the given lines, and its helper follows it."""
     for exercise in exercises:
         defined = functions_of_source(source)
         if exercise.name not in defined:
             continue
+        cored = core and bool(exercise.core)
         indent = " " * (defined[exercise.name].body[0].col_offset)
-        source = blank_function(source, exercise.name,
-                                f'{indent}raise NotImplementedError("exercise: {exercise.name} ({exercise.implements})")\n')
+        implements = exercise.core_implements if cored else exercise.implements
+        body = f'{indent}raise NotImplementedError("exercise: {exercise.name} ({implements})")\n'
+        source = blank_function(source, exercise.name, (exercise.given if cored else "") + body)
+        if cored:
+            lines = source.splitlines(keepends=True)
+            end = functions_of_source(source)[exercise.name].end_lineno
+            source = "".join(lines[:end]) + "\n\n" + exercise.helper + "".join(lines[end:])
         for twin, body in exercise.twins:
             if twin in functions_of_source(source):
                 source = blank_function(source, twin, body)
     return source
 
 
-def without_bodies(source: str, names: set[str]) -> ast.Module:
-    """The module with the bodies of the top-level functions `names` replaced by `pass`."""
+def without_bodies(source: str, names: set[str], given: set[str] = frozenset()) -> ast.Module:
+    """The module with the bodies of the top-level functions `names` replaced by `pass`; those in
+    `given` (make --core) keep the statement after their docstring, the given lines."""
     tree = ast.parse(source)
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name in names:
-            node.body = [ast.Pass()]
+            kept = node.body[1:] if ast.get_docstring(node) is not None else node.body
+            node.body = [*(kept[:1] if node.name in given else []), ast.Pass()]
     return tree
 
 
-def change_outside_exercises(student: str, reference: str, exercises: list[Exercise]) -> str | None:
+def change_outside_exercises(student: str, reference: str, exercises: list[Exercise], core: bool = False) -> str | None:
     """What a student changed in a script besides the bodies of the set functions (None: nothing):
-    an import-time hook, a patched helper, a changed test double would all be found here. Compared
-    with the script as `make` wrote it, from the teacher's copy of the project."""
+    an import-time hook, a patched helper, a changed test double, the given lines of a make --core
+    exercise would all be found here. Compared with the script as `make` wrote it, from the
+    teacher's copy of the project."""
     names = {exercise.name for exercise in exercises}
+    given = {exercise.name for exercise in exercises if core and exercise.core}
     try:
-        mine = without_bodies(student, names)
+        mine = without_bodies(student, names, given)
     except SyntaxError as error:
         return f"does not parse (line {error.lineno}: {error.msg})"
-    theirs = without_bodies(student_source(reference, exercises), names)
+    theirs = without_bodies(student_source(reference, exercises, core), names, given)
     if ast.dump(mine) == ast.dump(theirs):
         return None
-    for ours, given in zip(theirs.body, mine.body):
-        if ast.dump(ours) != ast.dump(given):
-            what = getattr(given, "name", type(given).__name__)
-            return f"changed outside the exercise bodies, at line {given.lineno} ({what})"
+    for ours, yours in zip(theirs.body, mine.body):
+        if ast.dump(ours) != ast.dump(yours):
+            what = getattr(yours, "name", type(yours).__name__)
+            if what in given and what == getattr(ours, "name", None) and ast.dump(ours.body[-1]) == ast.dump(yours.body[-1]) \
+                    and ast.dump(ours.args) == ast.dump(yours.args):
+                return f"the given first lines of {what} (make --core) changed, at line {yours.lineno}; keep them"
+            return f"changed outside the exercise bodies, at line {yours.lineno} ({what})"
     return "changed outside the exercise bodies (top-level statements added or removed)"
 
 
-def student_readme(exercises: list[Exercise], out: str) -> str:
+def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> str:
     """The copy's README: what to write and where, how to test it, how it is graded."""
-    rows = []
+    rows, given = [], []
     for exercise in exercises:
-        where = [f"{script}:{functions_of(os.path.join(out, script))[exercise.name].lineno}"
-                 for script in scripts_defining(exercise.name, out)]
-        rows.append(f"| `{exercise.name}` | {', '.join(where)} | {exercise.implements} |")
+        cored = core and bool(exercise.core)
+        rows.append(f"| `{exercise.name}` | {', '.join(places_of(exercise.name, out))} | "
+                    f"{exercise.core_implements if cored else exercise.implements} |")
+        if cored:
+            helper = functions_of_source(exercise.helper).popitem()[0]
+            graded = ", ".join(f"`{node.split('::')[-1]}`" for node in exercise.core)
+            given.append(f"`{exercise.name}`: write the paper's update only. The parts beyond the paper, "
+                         f"{exercise.given_parts}, are given: the `if` that starts the body hands them to "
+                         f"`{helper}` (just below it), which calls your function back for the update itself. "
+                         f"Keep that `if`. Graded by the tests of the paper's part: {graded}.")
     both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
-    first = exercises[0].name
+    commands = []
+    for exercise in exercises:  # -k NAME where every graded test's name holds the function's, else the tests
+        tests = Assignment(exercises, core=core).tests_of(exercise)
+        command = f"-k {exercise.name}" if all(exercise.name in node for node in tests) else " ".join(tests)
+        both_scripts = ", in both scripts" if len(scripts_defining(exercise.name, out)) == 2 else ""
+        commands.append(f"    pytest {command}    # {exercise.name}'s tests, as graded{both_scripts}")
     return f"""# Your assignment
 
 Write the body of each function below. Each keeps its signature and its docstring, which gives the
@@ -244,13 +427,15 @@ equation; the body now raises `NotImplementedError`.
 
 {"Write " + ", ".join(f"`{n}`" for n in both) + " in both scripts: each script holds its whole algorithm, so that a reader opens one file and sees all of it, and each script's tests and training run use its own copy." if both else ""}
 
+{chr(10).join(given)}
+
 Change nothing but these bodies: grading compares the rest of both scripts with the copy you were
 given, and a change elsewhere fails.
 
 ## Testing your work
 
     pip install -r requirements.txt
-    pytest -k {first}             # the hand-value tests of one function, in both scripts
+{chr(10).join(commands)}
     pytest tests/test_units.py    # every step's tests
 
 A failing test names its script in brackets (`[maddpg]`, `[maddpg_ps]`) and shows the assertion.
@@ -269,69 +454,277 @@ The comments name departures from the original code (D1-D7) and choices where th
 """
 
 
-def cmd_make(names: list[str], out: str) -> None:
+def parse_points(specs: list[str], exercises: list[Exercise]) -> dict[str, float]:
+    """make --points NAME=POINTS ...: every set function and the learning line, 1 point unless given."""
+    names = [exercise.name for exercise in exercises]
+    points = {name: 1.0 for name in [*names, LEARNING]}
+    seen = set()
+    for spec in specs:
+        name, equals, value = spec.partition("=")
+        if not equals:
+            raise KitError(f"--points {spec}: write NAME=POINTS, NAME a function of --functions or {LEARNING}")
+        if name not in points:
+            raise KitError(f"--points {spec}: {name} is not among --functions ({' '.join(names)}) nor {LEARNING}")
+        if name in seen:
+            raise KitError(f"--points names {name} twice")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not (math.isfinite(number) and number >= 0):
+            raise KitError(f"--points {spec}: the points must be a number >= 0")
+        seen.add(name)
+        points[name] = number
+    return {name: int(value) if value == int(value) else value for name, value in points.items()}
+
+
+def manifest_path_for(out: str, manifest: str | None) -> str:
+    """Where make writes the teacher manifest: --manifest, else DIR.teacher.json next to DIR; never
+    inside the copy (students get the copy) or the project, never over a file."""
+    path = manifest or os.path.normpath(out) + ".teacher.json"
+    real = os.path.realpath(path)
+    for folder, what in ((out, "the copy"), (ROOT, "the project")):
+        if real.startswith(os.path.realpath(folder) + os.sep):
+            raise KitError(f"--manifest {path!r} is inside {what}; the manifest is the teacher's: name a path outside it")
+    if os.path.exists(path):
+        raise KitError(f"the manifest {path} exists; remove it or name another with --manifest")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+        raise KitError(f"--manifest {path!r}: its folder does not exist")
+    return path
+
+
+def sha256_of(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def files_of(directory: str) -> dict[str, str]:
+    """Every file under `directory`, by its path relative to it: its sha256."""
+    found = {}
+    for folder, _, names in os.walk(directory):
+        for name in names:
+            path = os.path.join(folder, name)
+            found[os.path.relpath(path, directory).replace(os.sep, "/")] = sha256_of(path)
+    return dict(sorted(found.items()))
+
+
+def write_atomically(path: str, text: str) -> None:
+    """The whole file or none of it: written beside `path`, then renamed onto it."""
+    temporary = f"{path}.{os.getpid()}.tmp"
+    try:
+        with open(temporary, "w", newline="") as f:
+            f.write(text)
+        os.replace(temporary, path)
+    except OSError as error:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+        raise KitError(f"cannot write {path}: {error.strerror}") from None
+
+
+def write_json_atomically(path: str, value: object) -> None:
+    write_atomically(path, json.dumps(value, indent=2) + "\n")
+
+
+def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None,
+             core: bool = False) -> None:
     exercises = check_names(names)
+    core = check_core(exercises, core)
+    points = parse_points(points_specs or [], exercises)
+    check_out(out, create=False)
+    manifest = manifest_path_for(out, manifest)
     check_out(out)
-    copy_project(out)
-    for script in SCRIPTS:
-        path = os.path.join(out, script)
-        with open(path) as f:
-            source = student_source(f.read(), exercises)
-        with open(path, "w") as f:
-            f.write(source)
-    with open(os.path.join(out, "README.md"), "w") as f:
-        f.write(student_readme(exercises, out))
-    with open(os.path.join(out, "assignment.json"), "w") as f:
-        json.dump({"functions": [exercise.name for exercise in exercises]}, f, indent=2)
-    print(f"wrote a student copy to {out}: {', '.join(e.name for e in exercises)} to write; "
-          f"grade it with: python classroom/assign.py grade {out}")
+    try:
+        copy_project(out)
+        for script in SCRIPTS:
+            path = os.path.join(out, script)
+            with open(path) as f:
+                source = student_source(f.read(), exercises, core)
+            with open(path, "w") as f:
+                f.write(source)
+        with open(os.path.join(out, "README.md"), "w") as f:
+            f.write(student_readme(exercises, out, core))
+        with open(os.path.join(out, "assignment.json"), "w") as f:
+            json.dump({"functions": [exercise.name for exercise in exercises], "core": core}, f, indent=2)
+        # the teacher's record: what was set, what each part counts, and what make wrote
+        write_json_atomically(manifest, {"copy": os.path.abspath(out), "functions": [e.name for e in exercises],
+                                         "core": core, "points": points, "scoring": SCORING, "files": files_of(out)})
+    except (OSError, KitError) as error:  # nothing half-written: the folder was new or empty
+        shutil.rmtree(out, ignore_errors=True)
+        raise KitError(f"cannot write the copy to {out}: {getattr(error, 'strerror', None) or error}") from None
+    written = [f"{e.name} (the paper's part; the rest given)" if core and e.core else e.name for e in exercises]
+    print(f"wrote a student copy to {out}: {', '.join(written)} to write; "
+          f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
+          f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}")
 
 
-VERBOSE = False  # grade --verbose: a failing test's whole pytest output
+SCORING = ("a function scores its points times the share of its tests passed (2 of 3 tests: 2/3 of its points); "
+           "learning, its points times the share of the training runs that learn; nothing, if a script changed "
+           "outside the exercise bodies")
 
 
-def run_pytest(directory: str, node: str, timeout: float) -> tuple[bool, str]:
-    """One pytest node id against `directory`'s code, in its own process: whether it passed, and
-    what failed and why."""
+def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False) -> tuple[bool, str, str]:
+    """One pytest node id against `directory`'s code, in its own process: whether it passed, what
+    failed and why, and (verbose) its whole output."""
     command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", node]
     # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400"}
     try:
         result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
-        return False, f"timed out after {timeout:.0f} s"
+        return False, f"timed out after {timeout:.0f} s", ""
     lines = result.stdout.strip().splitlines() or ["no output"]
     if result.returncode == 0:
-        return True, lines[-1]
-    if VERBOSE:
-        print(f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}", flush=True)
+        return True, lines[-1], ""
+    whole = f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}\n" if verbose else ""
     # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
     # else the first error line, else its last line
     failed = [line[len("FAILED "):] for line in lines if line.startswith(("FAILED ", "ERROR "))]
     errors = [line[2:].strip() for line in lines if line.startswith("E ")]
-    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1]
+    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1], whole
 
 
-def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS,
-              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None) -> int:
-    """Grade a copy. `functions` (the teacher's --functions) decides what is graded; without it the
-    copy's assignment.json does, which a student can edit: the line before the table says so."""
+@dataclass
+class Row:
+    """One line of the score table: a check, a function's tests, or a training run."""
+    name: str
+    tests: str  # "2/3", or "-"
+    verdict: str  # pass, FAIL, skipped
+    failures: list[str]
+
+
+@dataclass
+class Scored:
+    """One entry of the results (Gradescope's "tests"): a function, the learning line, or a check
+    worth no points (only the exercise bodies changed)."""
+    name: str
+    score: float
+    max_score: float
+    output: str
+    passed: bool
+    kind: str = "function"  # or "check" (no points), LEARNING
+
+    def as_json(self) -> dict:
+        return {"name": self.name, "score": self.score, "max_score": self.max_score,
+                "status": "passed" if self.passed else "failed", "output": self.output}
+
+
+@dataclass
+class Graded:
+    """A copy's grade: the table, the score, and what was printed."""
+    rows: list[Row]
+    scored: list[Scored]
+    all_passed: bool
+    log: str
+    seconds: float
+
+    @property
+    def score(self) -> float:
+        return rounded(sum(item.score for item in self.scored))
+
+    @property
+    def max_score(self) -> float:
+        return rounded(sum(item.max_score for item in self.scored))
+
+    def results_json(self) -> dict:
+        """Gradescope's autograder results (results.json)."""
+        return {"score": self.score, "execution_time": round(self.seconds, 1),
+                "tests": [item.as_json() for item in self.scored]}
+
+
+def rounded(value: float) -> float:
+    value = round(value, 4)
+    return int(value) if value == int(value) else value
+
+
+def assignment_of(directory: str, teacher: Assignment | None) -> tuple[Assignment, str]:
+    """What to grade in a copy: the teacher's record, else the copy's assignment.json (which a
+    student can edit: the note says so)."""
     if not os.path.isdir(directory):
         raise KitError(f"{directory!r} does not exist or is not a folder; give the student copy's folder")
-    if functions:
-        exercises = check_names(functions)
-    else:
-        path = os.path.join(directory, "assignment.json")
+    if teacher is not None:
+        return teacher, ""
+    path = os.path.join(directory, "assignment.json")
+    if not os.path.isfile(path):
+        raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
+                       "or name the functions with --manifest or --functions")
+    try:
+        with open(path) as f:
+            recorded = json.load(f)
+        exercises = check_names(recorded["functions"])
+        core = recorded.get("core", False)
+        if not isinstance(core, bool):
+            raise TypeError
+    except (ValueError, KeyError, TypeError, AttributeError):
+        raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
+    return Assignment(exercises, core=core), (f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
+                                   "--manifest or --functions makes your list decide")
+
+
+def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
+    """The teacher manifest that make wrote: the assignment, and the sha256 of each file of the copy."""
+    try:
+        with open(path) as f:
+            manifest = json.load(f)
+    except OSError as error:
+        raise KitError(f"cannot read the manifest {path}: {error.strerror}") from None
+    except ValueError:
+        manifest = None
+    try:
+        exercises = check_names(list(manifest["functions"]))
+        points = {str(name): rounded(float(value)) for name, value in manifest["points"].items()}
+        files = {str(name): str(digest) for name, digest in manifest["files"].items()}
+        core = manifest.get("core", False)
+        if not isinstance(core, bool):
+            raise TypeError
+        if not set(points) <= {e.name for e in exercises} | {LEARNING} or not all(
+                math.isfinite(value) and value >= 0 for value in points.values()):
+            raise ValueError
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise KitError(f"{path} is not a teacher manifest (make writes one: functions, points, files)") from None
+    return Assignment(exercises, points, core), files
+
+
+def changed_since_make(directory: str, files: dict[str, str]) -> list[str]:
+    """The files of the copy that differ from what make wrote (besides the two scripts, which the
+    student writes): for the teacher's eye, not the score; the grader uses its own."""
+    changed = []
+    for name, digest in files.items():
+        path = os.path.join(directory, name)
+        if name in SCRIPTS:
+            continue
         if not os.path.isfile(path):
-            raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
-                           "or name the functions with --functions")
-        try:
-            with open(path) as f:
-                exercises = check_names(json.load(f)["functions"])
-        except (ValueError, KeyError, TypeError):
-            raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
-        print(f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
-              "--functions makes your list decide", flush=True)
+            changed.append(f"{name} (missing)")
+        elif sha256_of(path) != digest:
+            changed.append(name)
+    return changed
+
+
+def project_changed(teacher: Assignment, files: dict[str, str]) -> None:
+    """The check that only the exercise bodies changed compares a copy with the scripts as make
+    would write them today: a note if that is not what make wrote for this manifest."""
+    for script in SCRIPTS:
+        with open(os.path.join(ROOT, script)) as f:
+            today = hashlib.sha256(student_source(f.read(), teacher.exercises, teacher.core).encode()).hexdigest()
+        if script in files and files[script] != today:
+            print(f"note: the project's {script} has changed since make wrote this manifest's copy; the check that "
+                  "only the exercise bodies changed compares with today's", flush=True)
+
+
+def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_seconds: float = TEST_SECONDS,
+               training_seconds: float = LEARNING_SECONDS, files: dict[str, str] | None = None,
+               verbose: bool = False) -> Graded:
+    """Grade one copy. `teacher` (the manifest, or --functions) decides what is graded; without it
+    the copy's assignment.json does, which a student can edit: the line before the table says so."""
+    started = time.monotonic()
+    assignment, note = assignment_of(directory, teacher)
+    if not any(os.path.isfile(os.path.join(directory, script)) for script in SCRIPTS):
+        raise KitError(f"{directory!r} holds neither {' nor '.join(SCRIPTS)}: not a student copy")
+    exercises = assignment.exercises
+    log = [note] if note else []
+    if files is not None:
+        changed = changed_since_make(directory, files)
+        if changed:
+            log.append(f"changed since make (not graded: the grader uses its own copy): {', '.join(changed)}")
     changes = {}
     for script in SCRIPTS:
         try:
@@ -341,62 +734,217 @@ def cmd_grade(directory: str, training: bool, test_seconds: float = TEST_SECONDS
             changes[script] = f"cannot be read: {error.strerror}"
             continue
         with open(os.path.join(ROOT, script)) as f:
-            change = change_outside_exercises(student, f.read(), exercises)
+            change = change_outside_exercises(student, f.read(), exercises, assignment.core)
         if change is not None:
             changes[script] = change
     with tempfile.TemporaryDirectory() as grading:
         copy_project(grading, scripts_from=directory)  # the project's own tests: edits to the copy's do not count
-        return grade_in(grading, exercises, training, test_seconds, training_seconds, changes)
+        graded = grade_in(grading, assignment, training, test_seconds, training_seconds, changes, verbose)
+    graded.log = "\n".join([*log, graded.log])
+    graded.seconds = time.monotonic() - started
+    return graded
 
 
-def grade_in(directory: str, exercises: list[Exercise], training: bool, test_seconds: float = TEST_SECONDS,
-             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None) -> int:
-    rows, all_passed = [], True
+def grade_in(directory: str, assignment: Assignment, training: bool, test_seconds: float = TEST_SECONDS,
+             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None,
+             verbose: bool = False) -> Graded:
+    rows, scored, log, all_passed = [], [], [], True
+    changes = changes or {}
     for script in SCRIPTS:  # a script changed outside the exercises fails, whatever its tests say
-        change = (changes or {}).get(script)
-        rows.append((f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
-                     [change] if change else []))
+        change = changes.get(script)
+        rows.append(Row(f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
+                        [change] if change else []))
+        scored.append(Scored(f"{script}: only the exercises changed", 0, 0, change or "pass", change is None, "check"))
         all_passed &= change is None
-    for exercise in exercises:
-        results = [run_pytest(directory, node, test_seconds) for node in exercise.tests]
-        passed = sum(ok for ok, _ in results)
+    # a hook outside the bodies can make any test pass: then no test's result is worth points
+    untrusted = f"0 points: {', '.join(changes)} changed outside the exercise bodies" if changes else ""
+    for exercise in assignment.exercises:
+        tests = assignment.tests_of(exercise)  # make --core: the paper's part only
+        results = [run_pytest(directory, node, test_seconds, verbose) for node in tests]
+        log.extend(whole for _, _, whole in results if whole)
+        passed = sum(ok for ok, _, _ in results)
         failures = [detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
-                    for node, (ok, detail) in zip(exercise.tests, results) if not ok]
-        rows.append((exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
+                    for node, (ok, detail, _) in zip(tests, results) if not ok]
+        rows.append(Row(exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
+        points = assignment.points_of(exercise.name)
+        output = "\n".join([f"{passed}/{len(results)} tests passed", *failures, *([untrusted] if untrusted else [])])
+        scored.append(Scored(exercise.name, 0 if untrusted else rounded(points * passed / len(results)), points, output,
+                             passed == len(results)))
         all_passed &= passed == len(results)
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
-        rows.append(("training runs", "-", "skipped", ["a function above fails its tests: the training runs would "
-                                                      "only use it"]))
+        reason = "a function above fails its tests: the training runs would only use it"
+        rows.append(Row("training runs", "-", "skipped", [reason]))
+        scored.append(Scored(LEARNING, 0, assignment.points_of(LEARNING), f"skipped: {reason}", False, LEARNING))
     elif training:
-        scripts = sorted({script for exercise in exercises for script in scripts_defining(exercise.name)})
+        scripts = sorted({script for exercise in assignment.exercises for script in scripts_defining(exercise.name)})
+        learned = []
         for script in scripts:
-            ok, detail = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
-                                    training_seconds)
-            rows.append((f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
-                         [] if ok else [detail]))
+            ok, detail, whole = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
+                                           training_seconds, verbose)
+            log.extend([whole] if whole else [])
+            rows.append(Row(f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
+                            [] if ok else [detail]))
+            learned.append(f"{script} learns" if ok else f"{script} does not learn: {detail}")
             all_passed &= ok
-    print(f"{'function':40s} {'tests':7s} verdict")
-    for name, score, verdict, failures in rows:
-        print(f"{name:40s} {score:7s} {verdict}")
-        for failure in failures:
-            print(f"    {failure}")
-    print("all passed" if all_passed else "not all passed")
-    return 0 if all_passed else 1
+        points = assignment.points_of(LEARNING)
+        passed = sum(line.endswith(" learns") for line in learned)
+        scored.append(Scored(LEARNING, 0 if untrusted else rounded(points * passed / len(scripts)), points,
+                             "\n".join(learned), passed == len(scripts), LEARNING))
+    log.append(f"{'function':40s} {'tests':7s} verdict")
+    for row in rows:
+        log.append(f"{row.name:40s} {row.tests:7s} {row.verdict}")
+        log.extend(f"    {failure}" for failure in row.failures)
+    graded = Graded(rows, scored, all_passed, "", 0.0)
+    parts = ", ".join(f"{item.name} {item.score:g}/{item.max_score:g}" for item in scored if item.max_score)
+    log.append(f"score {graded.score:g}/{graded.max_score:g} ({parts})")
+    log.append("all passed" if all_passed else "not all passed")
+    graded.log = "\n".join(log)
+    return graded
+
+
+def check_output(flag: str, path: str | None) -> None:
+    """--json, --csv: checked before the minutes of grading, written whole after."""
+    if path is None:
+        return
+    if os.path.isdir(path):
+        raise KitError(f"{flag} {path!r} is a folder; name a file")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+        raise KitError(f"{flag} {path!r}: its folder does not exist")
+
+
+def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str, str]]:
+    """(name, folder) of each copy to grade: the folders given, or each subfolder of --submissions."""
+    if submissions and directories:
+        raise KitError("give the copies' folders or --submissions FOLDER, not both")
+    if submissions:
+        if not os.path.isdir(submissions):
+            raise KitError(f"--submissions {submissions!r} does not exist or is not a folder")
+        names = sorted(name for name in os.listdir(submissions)
+                       if os.path.isdir(os.path.join(submissions, name)) and not name.startswith("."))
+        if not names:
+            raise KitError(f"--submissions {submissions!r} has no subfolders; it holds one folder per submission")
+        return [(name, os.path.join(submissions, name)) for name in names]
+    if not directories:
+        raise KitError("give the copies to grade: DIR [DIR ...], or --submissions FOLDER")
+    return [(directory, directory) for directory in dict.fromkeys(directories)]
+
+
+def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
+    """One row per copy: its total, each function's score and learning's (empty: not graded),
+    whether it passed fully, and what stopped it."""
+    functions = list(dict.fromkeys(item.name for _, result, _ in graded if result
+                                   for item in result.scored if item.kind == "function"))
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(["submission", "total", "max_score", *functions, LEARNING, "passed", "note"])
+    for name, result, error in graded:
+        if result is None:
+            writer.writerow([name, 0, "", *[""] * len(functions), "", "no", error])
+            continue
+        by_name = {item.name: item.score for item in result.scored}
+        notes = [f"{item.name}: {item.output}" for item in result.scored if item.kind == "check" and not item.passed]
+        writer.writerow([name, result.score, result.max_score, *[by_name.get(f, "") for f in functions],
+                         by_name.get(LEARNING, ""), "yes" if result.all_passed else "no", "; ".join(notes)])
+    return text.getvalue()
+
+
+def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST_SECONDS,
+              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None,
+              manifest: str | None = None, json_path: str | None = None, verbose: bool = False,
+              submissions: str | None = None, jobs: int = 1, csv_path: str | None = None, core: bool = False) -> int:
+    """Grade one copy (bad input: exit 2) or a class (a bad copy is its own row, the others go on);
+    exit 0 only when every copy passed fully."""
+    if manifest and functions:
+        raise KitError("--manifest and --functions both say what is graded; give one")
+    if core and not functions:
+        raise KitError("--core goes with --functions (the manifest, or the copy's assignment.json, says whether the "
+                       "copy was made with make --core)")
+    if jobs < 1:
+        raise KitError(f"--jobs must be >= 1, got {jobs}")
+    copies = copies_of(directories, submissions)
+    if json_path and len(copies) > 1:
+        raise KitError(f"--json writes one copy's results (Gradescope grades one at a time); {len(copies)} copies "
+                       "given: use --csv")
+    check_output("--json", json_path)
+    check_output("--csv", csv_path)
+    teacher, files = (load_manifest(manifest) if manifest else
+                      (Assignment(check_names(functions), core=check_core(check_names(functions), core))
+                       if functions else None, None))
+    if files is not None:
+        project_changed(teacher, files)
+    if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
+        graded = [(copies[0][0], grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files,
+                                            verbose), "")]
+        print(graded[0][1].log, flush=True)
+    else:
+        print(f"grading {len(copies)} copies, {min(jobs, len(copies))} at a time", flush=True)
+
+        def grade_one(folder: str) -> tuple[Graded | None, str]:
+            try:
+                return grade_copy(folder, teacher, training, test_seconds, training_seconds, files, verbose), ""
+            except KitError as error:
+                return None, str(error)
+
+        done = {}
+        with ThreadPoolExecutor(max_workers=jobs) as pool:  # each copy's tests are processes: threads suffice
+            futures = {pool.submit(grade_one, folder): name for name, folder in copies}
+            for future in as_completed(futures):
+                name = futures[future]
+                done[name] = future.result()
+                result, error = done[name]
+                verdict = f"error: {error}" if result is None else (
+                    f"{result.score:g}/{result.max_score:g}, " + ("all passed" if result.all_passed else "not all passed"))
+                print(f"== {name}: {verdict}" + (f"\n{result.log}" if result else ""), flush=True)
+        graded = [(name, *done[name]) for name, _ in copies]
+        passed = sum(result is not None and result.all_passed for _, result, _ in graded)
+        print(f"{passed} of {len(copies)} copies passed fully")
+    if json_path:
+        write_atomically(json_path, json.dumps(graded[0][1].results_json(), indent=2) + "\n")
+    if csv_path:
+        write_atomically(csv_path, scores_csv(graded))
+    return 0 if all(result is not None and result.all_passed for _, result, _ in graded) else 1
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True)
-    sub.add_parser("list", help="the functions that can be set as exercises")
+    listing = sub.add_parser("list", help="the functions that can be set as exercises")
+    listing.add_argument("--tests", action="store_true",
+                         help="for each function, the tests that grade it and what each checks (its docstring, else "
+                              "its first assertion; never the reference body)")
     make = sub.add_parser("make", help="write a student copy with the chosen functions blanked")
     make.add_argument("--functions", nargs="+", required=True, help="names from `list`")
     make.add_argument("--out", required=True, help="a new folder for the student copy")
-    grade = sub.add_parser("grade", help="grade a student copy")
-    grade.add_argument("directory")
+    make.add_argument("--points", nargs="+", default=None, metavar="NAME=POINTS",
+                      help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given")
+    make.add_argument("--core", action="store_true",
+                      help="set only the paper's part of a function that goes beyond it (share_within_class_: the "
+                           "soft update; its noise, aligned critic columns and optimizer state are given in the copy, "
+                           "and their tests not graded)")
+    make.add_argument("--manifest", default=None, metavar="PATH",
+                      help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
+                           "the functions, the points and the sha256 of every file make wrote")
+    grade = sub.add_parser("grade", help="grade a student copy, or a class's")
+    grade.add_argument("directories", nargs="*", metavar="DIR", help="the copies to grade (several: a class)")
+    grade.add_argument("--submissions", default=None, metavar="FOLDER",
+                       help="grade each subfolder of FOLDER, one submission each (instead of DIR ...)")
+    grade.add_argument("--jobs", type=int, default=1, metavar="N", help="grade N copies at a time (default 1)")
+    grade.add_argument("--csv", default=None, metavar="PATH",
+                       help="write one row per copy: submission, total, max_score, each function's score, learning, "
+                            "passed, note")
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
     grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
+    grade.add_argument("--manifest", default=None, metavar="PATH",
+                       help="the teacher manifest make wrote (DIR.teacher.json): the functions, their points, --core")
     grade.add_argument("--functions", nargs="+", default=None,
-                       help="the functions to grade (the teacher's record); without it, the copy's assignment.json")
+                       help="the functions to grade, 1 point each (without --manifest); without either, the copy's "
+                            "assignment.json")
+    grade.add_argument("--core", action="store_true",
+                       help="with --functions: the copies were made with make --core")
+    grade.add_argument("--json", default=None, metavar="PATH",
+                       help="write one copy's results in Gradescope's format (results.json): the score, and per "
+                            "function and the learning line its score, max_score and output; a function scores its "
+                            "points times the share of its tests passed")
     grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
                        help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
                             "ASSIGN_TEST_SECONDS sets the default)")
@@ -406,17 +954,16 @@ def main() -> None:
     args = parser.parse_args()
     try:
         if args.action == "list":
-            cmd_list()
+            cmd_list(args.tests)
         elif args.action == "make":
-            cmd_make(args.functions, args.out)
+            cmd_make(args.functions, args.out, args.points, args.manifest, args.core)
         else:
-            global VERBOSE
-            VERBOSE = args.verbose
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
-            sys.exit(cmd_grade(args.directory, not args.skip_training, args.test_seconds, args.training_seconds,
-                               args.functions))
+            sys.exit(cmd_grade(args.directories, not args.skip_training, args.test_seconds, args.training_seconds,
+                               args.functions, args.manifest, args.json, args.verbose, args.submissions, args.jobs,
+                               args.csv, args.core))
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

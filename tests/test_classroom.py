@@ -1,7 +1,11 @@
 """The assignment kit: every exercise's tests fail on its blank and pass on the reference; a solved
 copy scores full marks; a wrong solution fails its function only; a hang is a failed line."""
 
+import csv
+import hashlib
+import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -65,12 +69,15 @@ def test_blank_fails_every_one_of_its_tests(exercise, tmp_path):
 
 def test_solved_copy_scores_full_marks(tmp_path):
     out = tmp_path / "student"
-    assert kit("make", "--functions", "shares_due", "--out", str(out)).returncode == 0
+    assert kit("make", "--functions", "shares_due", "--out", str(out), "--points", "shares_due=3", "learning=2").returncode == 0
     shutil.copy(os.path.join(ROOT, "maddpg_ps.py"), out / "maddpg_ps.py")  # the student writes the reference
-    result = kit("grade", str(out))
+    result = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--json", str(tmp_path / "r.json"))
     assert result.returncode == 0, result.stdout + result.stderr
     assert "shares_due" in result.stdout and "training run: maddpg_ps.py learns" in result.stdout
     assert "FAIL" not in result.stdout and result.stdout.strip().endswith("all passed")
+    results = json.loads((tmp_path / "r.json").read_text())  # the learning line has its own points
+    scores = {test["name"]: (test["score"], test["max_score"]) for test in results["tests"]}
+    assert scores["shares_due"] == (3, 3) and scores["learning"] == (2, 2) and results["score"] == 5
 
 
 def test_wrong_solution_fails_that_function_only_and_a_hang_is_a_failed_line(tmp_path):
@@ -236,3 +243,240 @@ def test_answers_hard_coded_to_the_hand_cases_fail(tmp_path):
     rows = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.split()}
     assert rows["critic_target"][1:] == ["1/2", "FAIL"] and rows["soft_update_"][1:] == ["1/2", "FAIL"], result.stdout
     assert "other_values_drawn_now" in result.stdout and "other_tau_drawn_now" in result.stdout
+
+
+def test_points_come_from_the_teachers_manifest_into_gradescope_json(tmp_path):
+    """make --points writes the points to a teacher manifest beside the copy (not into its
+    assignment.json); grade --manifest --json scores each function its points times the share of
+    its tests passed, whatever the copy's assignment.json says."""
+    out = tmp_path / "student"
+    made = kit("make", "--functions", "critic_target", "soft_update_", "--out", str(out),
+               "--points", "critic_target=3", "soft_update_=2", "learning=2")
+    assert made.returncode == 0, made.stderr
+    manifest_path = tmp_path / "student.teacher.json"  # the default: next to the copy, outside it
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["functions"] == ["critic_target", "soft_update_"]
+    assert manifest["points"] == {"critic_target": 3, "soft_update_": 2, "learning": 2}
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert sorted(manifest["files"]) == written
+    assert manifest["files"]["maddpg.py"] == hashlib.sha256((out / "maddpg.py").read_bytes()).hexdigest()
+    assert "points" not in json.loads((out / "assignment.json").read_text())
+    (out / "assignment.json").write_text('{"functions": ["critic_loss"]}')  # a student's edit: ignored
+
+    blank = kit("grade", str(out), "--manifest", str(manifest_path), "--skip-training", "--json", str(tmp_path / "blank.json"))
+    assert blank.returncode == 1, blank.stdout + blank.stderr
+    results = json.loads((tmp_path / "blank.json").read_text())
+    by_name = {test["name"]: test for test in results["tests"]}
+    assert results["score"] == 0 and "execution_time" in results
+    assert (by_name["critic_target"]["score"], by_name["critic_target"]["max_score"]) == (0, 3)
+    assert (by_name["soft_update_"]["score"], by_name["soft_update_"]["max_score"]) == (0, 2)
+    assert "critic_loss" not in by_name and "learning" not in by_name  # --skip-training: no learning line
+    assert "NotImplementedError" in by_name["critic_target"]["output"]
+
+    reference = assign.functions_of(os.path.join(ROOT, "maddpg.py"))["critic_target"]
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        lines = f.read().splitlines(keepends=True)
+    body = "".join(lines[reference.body[1].lineno - 1:reference.end_lineno])
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", body)  # solved
+        put_function(out, script, "soft_update_", "    with torch.no_grad():\n"  # tau fixed: half its tests
+                     "        for t, s in zip(target.parameters(), source.parameters()):\n"
+                     "            t.mul_(0.99).add_(0.01 * s)\n")
+    graded = kit("grade", str(out), "--manifest", str(manifest_path), "--skip-training", "--json", str(tmp_path / "r.json"))
+    results = json.loads((tmp_path / "r.json").read_text())
+    by_name = {test["name"]: test for test in results["tests"]}
+    assert by_name["critic_target"]["score"] == 3 and by_name["soft_update_"]["score"] == 1, graded.stdout
+    assert results["score"] == 4 and "score 4/5" in graded.stdout
+
+
+@pytest.mark.parametrize("points, message", [
+    (["foo=3"], "--points foo=3: foo is not among --functions"),
+    (["critic_target=x"], "--points critic_target=x: the points must be a number >= 0"),
+    (["soft_update_=1"], "--points soft_update_=1: soft_update_ is not among --functions"),
+    (["critic_target"], "--points critic_target: write NAME=POINTS"),
+    (["critic_target=1", "critic_target=2"], "--points names critic_target twice"),
+])
+def test_bad_points_are_one_line_and_write_nothing(points, message, tmp_path):
+    out = tmp_path / "student"
+    result = kit("make", "--functions", "critic_target", "--out", str(out), "--points", *points)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: " + message), result.stderr
+    assert not out.exists() and not (tmp_path / "student.teacher.json").exists()
+
+
+def test_bad_manifests_are_one_line(tmp_path):
+    out = tmp_path / "student"
+    (tmp_path / "student.teacher.json").write_text("{}")
+    result = kit("make", "--functions", "critic_target", "--out", str(out))  # would overwrite a manifest
+    assert result.returncode == 2 and "student.teacher.json exists" in result.stderr and not out.exists()
+    result = kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(out / "inside.json"))
+    assert result.returncode == 2 and "inside the copy" in result.stderr and not out.exists()
+    assert kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
+    for manifest, message in ((tmp_path / "nothing.json", "cannot read"), (tmp_path / "student.teacher.json", "is not a teacher manifest")):
+        result = kit("grade", str(out), "--manifest", str(manifest), "--skip-training", "--json", str(tmp_path / "r.json"))
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+        assert not (tmp_path / "r.json").exists()
+    result = kit("grade", str(out), "--manifest", str(tmp_path / "m.json"), "--functions", "critic_target")
+    assert result.returncode == 2 and "--manifest" in result.stderr and "--functions" in result.stderr
+
+
+def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
+    """grade --submissions FOLDER (or DIR1 DIR2 ...) --jobs 2 --csv: one row per copy; exit 0 only
+    when every copy passed fully; a bad folder among them is reported on its row, the others graded."""
+    hw = tmp_path / "hw"
+    assert kit("make", "--functions", "critic_loss", "--out", str(hw), "--points", "critic_loss=2").returncode == 0
+    manifest = str(tmp_path / "hw.teacher.json")
+    submitted = tmp_path / "class"
+    for student, solved in (("alice", True), ("bob", False), ("dave", True)):
+        shutil.copytree(hw, submitted / student)
+        if solved:
+            for script in ("maddpg.py", "maddpg_ps.py"):
+                shutil.copy(os.path.join(ROOT, script), submitted / student / script)
+    (submitted / "notes.txt").write_text("not a submission")
+    (submitted / "eve").mkdir()  # a folder that is not a copy: its row says so
+    scores = tmp_path / "scores.csv"
+    result = kit("grade", "--submissions", str(submitted), "--manifest", manifest, "--jobs", "2", "--skip-training",
+                 "--csv", str(scores))
+    assert result.returncode == 1, result.stdout + result.stderr
+    rows = list(csv.DictReader(scores.open()))
+    assert [row["submission"] for row in rows] == ["alice", "bob", "dave", "eve"]
+    assert list(rows[0])[:4] == ["submission", "total", "max_score", "critic_loss"] and "learning" in rows[0]
+    assert [(row["total"], row["critic_loss"], row["passed"]) for row in rows] == [
+        ("2", "2", "yes"), ("0", "0", "no"), ("2", "2", "yes"), ("0", "", "no")]
+    assert "not a student copy" in rows[3]["note"] and "== eve: error:" in result.stdout
+    assert rows[0]["learning"] == ""  # --skip-training
+
+    both = kit("grade", str(submitted / "alice"), str(submitted / "dave"), "--manifest", manifest, "--jobs", "2",
+               "--skip-training")
+    assert both.returncode == 0, both.stdout + both.stderr
+
+    result = kit("grade", str(submitted / "alice"), str(tmp_path / "nothing"), "--manifest", manifest,
+                 "--skip-training", "--csv", str(scores))
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stdout + result.stderr
+    rows = {row["submission"]: row for row in csv.DictReader(scores.open())}
+    assert rows[str(submitted / "alice")]["total"] == "2" and rows[str(submitted / "alice")]["passed"] == "yes"
+    assert "does not exist" in rows[str(tmp_path / "nothing")]["note"] and rows[str(tmp_path / "nothing")]["passed"] == "no"
+
+
+def test_class_grading_bad_input_is_one_line(tmp_path):
+    for args, message in (([], "give the copies to grade"), (["--submissions", str(tmp_path / "none")], "does not exist"),
+                          (["--submissions", str(tmp_path)], "has no subfolders"),
+                          ([str(tmp_path), "--submissions", str(tmp_path)], "not both"),
+                          ([str(tmp_path), str(tmp_path / "other"), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
+                          ([str(tmp_path), "--jobs", "0"], "--jobs must be >= 1"),
+                          ([str(tmp_path), "--csv", str(tmp_path)], "--csv")):
+        result = kit("grade", *args, "--skip-training")
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], (args, result.stderr)
+
+
+def reference_body_lines(name):
+    """The lines of the reference bodies of `name` (after the docstring) that say something."""
+    lines = []
+    for script in assign.scripts_defining(name, ROOT):
+        with open(os.path.join(ROOT, script)) as f:
+            source = f.read().splitlines()
+        node = assign.functions_of(os.path.join(ROOT, script))[name]
+        lines += [line.strip() for line in source[node.body[1].lineno - 1:node.end_lineno]
+                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+    return lines
+
+
+def test_list_tests_shows_what_each_test_checks_without_the_answers():
+    result = kit("list", "--tests")
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    for exercise in assign.EXERCISES:
+        assert any(line.startswith(exercise.name + " ") for line in out.splitlines()), exercise.name
+        for node in exercise.tests:
+            assert node.split("::")[-1] in out if "::" in node else node in out
+        for line in reference_body_lines(exercise.name):
+            assert line not in out, (exercise.name, line)
+    assert "tests/test_policy_evolution.py::test_maddpg_updates_every_agent_once_in_order" in out  # a file's tests, one by one
+    lines = out.splitlines()
+    drawn = lines.index("    tests/test_units.py::test_critic_target_other_values_drawn_now")
+    assert lines[drawn + 1].strip().startswith("Values drawn afresh at each run")  # its docstring
+    hand = lines.index("    tests/test_units.py::test_critic_target_hand_values")
+    assert lines[hand + 1].strip().startswith("checks: assert ")  # no docstring: its first assertion
+
+
+SHARE = "share_within_class_"
+PAPERS_SHARE = ("    for kind in share_nets:\n"
+                "        for k in indices:\n"
+                "            if k != source:\n"
+                "                for received, sent in zip(networks[kind][k].parameters(), networks[kind][source].parameters()):\n"
+                "                    received.lerp_(sent, alpha)\n")
+
+
+def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
+    """make --core: a student asked for the paper's soft share writes only that; the noise, the
+    aligned critic columns and the shared optimizer state are given in the copy (and work with the
+    student's update), and their tests are not counted."""
+    exercise = assign.BY_NAME[SHARE]
+    extras = [node for node in exercise.tests if node not in exercise.core]
+    assert len(exercise.core) == 6 and [node.split("::")[1] for node in extras] == [
+        "test_share_noise_is_added_to_what_each_agent_receives", "test_aligned_critic_columns_swap_the_two_agents_slots",
+        "test_shared_optimizer_state_moves_like_the_parameters"]
+    out = tmp_path / "student"
+    made = kit("make", "--functions", SHARE, "--core", "--out", str(out), "--points", f"{SHARE}=4")
+    assert made.returncode == 0, made.stderr
+    assert json.loads((out / "assignment.json").read_text())["core"] is True
+    assert json.loads((tmp_path / "student.teacher.json").read_text())["core"] is True
+    readme = (out / "README.md").read_text()
+    assert "given" in readme and "share_within_class_extras_" in readme and "--share-noise" in readme
+    blank = pytest_in(out, list(exercise.core))
+    assert blank.returncode == 1 and "6 failed" in blank.stdout.splitlines()[-1], blank.stdout[-2000:]
+
+    put_function(out, "maddpg_ps.py", SHARE, exercise.given + PAPERS_SHARE)  # the given lines kept, the paper's update
+    given_parts = pytest_in(out, extras)  # the copy runs the parts beyond the paper through the student's update
+    assert given_parts.returncode == 0, given_parts.stdout[-2000:]
+    graded = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--skip-training",
+                 "--json", str(tmp_path / "r.json"))
+    assert graded.returncode == 0, graded.stdout + graded.stderr
+    row = next(line for line in graded.stdout.splitlines() if line.startswith(SHARE + " "))
+    assert row.split()[1:] == ["6/6", "pass"] and not any(node.split("::")[1] in graded.stdout for node in extras)
+    (entry,) = [test for test in json.loads((tmp_path / "r.json").read_text())["tests"] if test["name"] == SHARE]
+    assert entry["score"] == entry["max_score"] == 4
+    # the teacher's --functions with --core grades the same; the student's update without the given lines is a change
+    graded = kit("grade", str(out), "--functions", SHARE, "--core", "--skip-training")
+    assert graded.returncode == 0, graded.stdout + graded.stderr
+    with open(out / "maddpg_ps.py") as f:
+        solved = f.read()
+    with open(os.path.join(ROOT, "maddpg_ps.py")) as f:
+        reference = f.read()
+    assert assign.change_outside_exercises(solved, reference, [exercise], core=True) is None
+    dropped = assign.blank_function(solved, SHARE, PAPERS_SHARE)
+    assert "the given first lines of share_within_class_" in assign.change_outside_exercises(dropped, reference, [exercise], core=True)
+    listing = kit("list", "--tests").stdout.splitlines()
+    assert all(any(line.strip().startswith(node) and "beyond the paper" in line for line in listing) for node in extras)
+
+
+def test_core_bad_input_is_one_line(tmp_path):
+    out = tmp_path / "student"
+    result = kit("make", "--functions", "critic_target", "--core", "--out", str(out))
+    assert result.returncode == 2 and "--core" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "student.teacher.json").exists()
+    assert kit("make", "--functions", SHARE, "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
+    for args in (["--core"], ["--core", "--manifest", str(tmp_path / "m.json")]):
+        result = kit("grade", str(out), *args, "--skip-training")
+        assert result.returncode == 2 and "--core" in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+def test_the_readme_runs_each_functions_graded_tests(tmp_path):
+    """`pytest -k share_within_class_` (or gumbel_softmax_sample, clip_grad_norm_per_tensor_) selected
+    no test: no test's name holds the function's. The README gives a command per function that runs
+    the tests it is graded by (under --core, the paper's part)."""
+    out = tmp_path / "student"
+    names = ("critic_target", "gumbel_softmax_sample", SHARE)
+    assert kit("make", "--functions", *names, "--core", "--out", str(out)).returncode == 0
+    readme = (out / "README.md").read_text()
+    for name in names:
+        (line,) = [line for line in readme.splitlines() if line.strip().startswith("pytest ") and f"# {name}'s tests" in line]
+        args = shlex.split(line.split("#")[0])[1:]
+        collected = pytest_in(out, ["--collect-only", *args]).stdout.splitlines()
+        graded = assign.Assignment([assign.BY_NAME[name]], core=True).tests_of(assign.BY_NAME[name])
+        assert {test.split("[")[0] for test in collected if "::" in test} >= set(graded), (name, line, collected[-3:])
+        if name == SHARE:
+            assert not any("share_noise" in test for test in collected)
+    assert "pytest -k critic_target" in readme
