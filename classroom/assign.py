@@ -34,6 +34,7 @@ import io
 import json
 import math
 import os
+import secrets
 import shutil
 import subprocess
 import sys
@@ -562,19 +563,43 @@ SCORING = ("a function scores its points times the share of its tests passed (2 
            "outside the exercise bodies")
 
 
+VERDICT_PLUGIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kit_verdict.py")
+
+
 def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False) -> tuple[bool, str, str]:
     """One pytest node id against `directory`'s code, in its own process: whether it passed, what
-    failed and why, and (verbose) its whole output."""
-    command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", node]
-    # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400"}
-    try:
-        result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env)
-    except subprocess.TimeoutExpired:
-        return False, f"timed out after {timeout:.0f} s", ""
+    failed and why, and (verbose) its whole output. Passed means that the grader's plugin
+    (kit_verdict.py) wrote this call's nonce with every test phase passed, not the exit status."""
+    nonce = secrets.token_hex(16)
+    with tempfile.TemporaryDirectory(prefix="kit-verdict-") as private:
+        shutil.copy(VERDICT_PLUGIN, private)
+        verdict_path = os.path.join(private, "verdict.json")
+        read_end, write_end = os.pipe()
+        os.write(write_end, f"{nonce}\n{verdict_path}\n".encode())
+        os.close(write_end)
+        command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", "-p", "kit_verdict", node]
+        # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width; the
+        # shell's working folders would name the project's
+        env = {**{k: v for k, v in os.environ.items() if k not in ("PWD", "OLDPWD", "PYTHONPATH")}, "OMP_NUM_THREADS": "1",
+               "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400", "PYTHONPATH": private, "KIT_VERDICT_FD": str(read_end)}
+        try:
+            result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env,
+                                    pass_fds=(read_end,))
+        except subprocess.TimeoutExpired:
+            return False, f"timed out after {timeout:.0f} s", ""
+        finally:
+            os.close(read_end)
+        try:
+            with open(verdict_path) as f:
+                verdict = json.load(f)
+        except (OSError, ValueError):
+            verdict = {}
     lines = result.stdout.strip().splitlines() or ["no output"]
-    if result.returncode == 0:
+    if verdict.get("nonce") == nonce and verdict.get("passed"):
         return True, lines[-1], ""
+    if verdict.get("nonce") != nonce:  # the process ended before pytest's report: an exit inside the code, a crash
+        lines.append(f"the test process ended (exit status {result.returncode}) without the grader's verdict: "
+                     f"the code under test ended it before the test could pass")
     whole = f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}\n" if verbose else ""
     # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
     # else the first error line, else its last line

@@ -202,6 +202,20 @@ def test_grading_checks_that_only_the_exercise_bodies_changed(tmp_path):
         patched, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]])
 
 
+def test_an_answer_that_ends_the_process_does_not_pass(tmp_path):
+    """`os._exit(0)` in an answer ended pytest with exit status 0 before any failure was reported,
+    which counted as passed; the grader's own plugin now gives the verdict, with a nonce."""
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_target", "    import os\n    os._exit(0)\n")
+    result = kit("grade", str(out), "--functions", "critic_target", "--skip-training")
+    assert result.returncode == 1, result.stdout
+    row = next(line for line in result.stdout.splitlines() if line.startswith("critic_target "))
+    assert row.split()[-1] == "FAIL" and "0/" in row
+    assert "without the grader's verdict" in result.stdout
+
+
 def test_the_teachers_functions_decide_what_is_graded(tmp_path):
     out = tmp_path / "student"
     assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
