@@ -42,6 +42,7 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
@@ -930,9 +931,17 @@ def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST
     return 0 if all(result is not None and result.all_passed for _, result, _ in graded) else 1
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, with a bad argument as one `error:` line (and the command's --help to see), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="action", required=True)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="action", required=True, parser_class=OneLineParser)
     listing = sub.add_parser("list", help="the functions that can be set as exercises")
     listing.add_argument("--tests", action="store_true",
                          help="for each function, the tests that grade it and what each checks (its docstring, else "
@@ -992,6 +1001,9 @@ def main() -> None:
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
+    except BrokenPipeError:  # `list | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
 
 
 if __name__ == "__main__":

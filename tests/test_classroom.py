@@ -202,6 +202,17 @@ def test_grading_checks_that_only_the_exercise_bodies_changed(tmp_path):
         patched, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]])
 
 
+def test_a_bad_argument_is_one_line_and_a_closed_pipe_is_no_traceback():
+    for args in (["grade", "somewhere", "--jobs", "x"], ["bogus"], ["make", "--functions"]):
+        result = kit(*args)
+        assert result.returncode == 2 and result.stdout == ""
+        assert len(result.stderr.strip().splitlines()) == 1 and result.stderr.startswith("error: "), result.stderr
+    # `list | head -1`: the reader closes the pipe after one line
+    listing = subprocess.run(" ".join([*map(shlex.quote, ASSIGN), "list", "|", "head", "-1"]), shell=True,
+                             capture_output=True, text=True, timeout=120, env=ENV, cwd=ROOT)
+    assert listing.stdout.count("\n") == 1 and "Traceback" not in listing.stderr, listing.stderr
+
+
 def test_an_answer_that_ends_the_process_does_not_pass(tmp_path):
     """`os._exit(0)` in an answer ended pytest with exit status 0 before any failure was reported,
     which counted as passed; the grader's own plugin now gives the verdict, with a nonce."""
