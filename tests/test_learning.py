@@ -10,7 +10,11 @@ import mpe_utils
 from helpers import SCRIPTS, only_run_dir, run, summary_of
 
 pytestmark = pytest.mark.slow
-EVAL_EPISODES = 100
+# 400 paired episodes: with 100, correct code failed t > 5 in 4 of 24 runs (seeds 1-6, both scripts,
+# with the reference's random stream and with a kit copy's), all maddpg_ps.py; with 400 the least t
+# was 9.99 and the least gain 3.54 (benchmarks/results/learning_check_power.json). The evaluation is
+# noise-free and cheap; the bars stay.
+EVAL_EPISODES = 400
 # Faster than the defaults so that the test takes ~40 s: updates every 25 steps on 256 samples.
 # MADDPG-PS updates one agent of the three per policy evolution, so it gets 1500 episodes.
 EPISODES = {"maddpg.py": "1000", "maddpg_ps.py": "1500"}
