@@ -47,6 +47,41 @@ def test_critic_loss_is_mean_squared_error_without_half(algo):
     assert algo.critic_loss(q, y).item() == pytest.approx((1 + 4) / 2)
 
 
+def test_critic_loss_other_values_drawn_now(algo):
+    """Batches and values drawn afresh at each run: an answer fitted to the hand case fails."""
+    rng = np.random.default_rng()
+    for batch in (1, 7, 256):
+        q, y = (rng.normal(0, 10, (batch, 1)) for _ in range(2))
+        loss = algo.critic_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(y, dtype=torch.float32))
+        assert loss.shape == () and loss.item() == pytest.approx(sum((q - y)[:, 0] ** 2) / batch, rel=1e-4)
+
+
+def test_actor_loss_other_values_drawn_now(algo):
+    """q, logits and the regularisation weight drawn afresh: -mean(q) + c * mean(logits^2), by hand."""
+    rng = np.random.default_rng()
+    for batch, width in ((1, 5), (9, 9), (64, 5)):
+        q, logits, weight = rng.normal(0, 3, (batch, 1)), rng.normal(0, 2, (batch, width)), float(rng.uniform(1e-4, 0.5))
+        loss = algo.actor_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(logits, dtype=torch.float32), weight)
+        want = -sum(q[:, 0]) / batch + weight * sum(v * v for v in logits.flatten()) / logits.size
+        assert loss.item() == pytest.approx(want, rel=1e-4, abs=1e-5), (batch, width, weight)
+
+
+def test_replace_agent_action_other_layouts_drawn_now(algo):
+    """Agents' action widths, the replaced agent and the batch drawn afresh: only that agent's
+    columns change, to the policy's action."""
+    rng = np.random.default_rng()
+    widths = [int(w) for w in rng.integers(2, 7, size=int(rng.integers(2, 6)))]
+    agent, batch = int(rng.integers(len(widths))), int(rng.integers(1, 9))
+    start = sum(widths[:agent])
+    joint = torch.tensor(rng.normal(size=(batch, sum(widths))), dtype=torch.float32)
+    policy = torch.tensor(rng.normal(size=(batch, widths[agent])), dtype=torch.float32)
+    out = algo.replace_agent_action(joint, slice(start, start + widths[agent]), policy)
+    assert out.shape == joint.shape
+    for column in range(sum(widths)):
+        inside = start <= column < start + widths[agent]
+        assert torch.equal(out[:, column], policy[:, column - start] if inside else joint[:, column]), (widths, agent, column)
+
+
 def test_actor_loss_hand_values(algo):
     q = torch.tensor([[2.0], [4.0]])
     logits = torch.tensor([[1.0, -1.0], [2.0, 0.0]])
