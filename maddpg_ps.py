@@ -750,10 +750,10 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
         due, carried = schedule.due(class_name, global_step, interval)  # [Alg1 L12] I3
         if due:
             share_start = time.perf_counter()
+            networks, optimizers = agents.networks(), agents.optimizers() if args.share_optimizer_state else None
             for _ in range(due):
-                share_within_class_(agents.networks(), indices, updated[0], args.share_nets, args.alpha, args.share_noise,
-                                    schedule.rng, critic_columns,
-                                    agents.optimizers() if args.share_optimizer_state else None)  # [Alg1 L13]-[Alg1 L15]
+                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
+                                    schedule.rng, critic_columns, optimizers)  # [Alg1 L13]-[Alg1 L15]
             schedule.record(class_name, global_step, carried, due, time.perf_counter() - share_start)
     return losses
 
