@@ -128,6 +128,13 @@ EXPERIMENTS: list[dict] = [
      "env": SPREAD3, "n_agents": 3, "episodes": 3000, "seeds": "first 3",
      "runs": [maddpg(["--log-every", "500"]), ps([*PS_DEFAULT, "--log-every", "500"]),
               ps([*REMEDY, "--log-every", "500"], "MADDPG-PS --share-optimizer-state")]},
+    {"name": "mechanism_worldcomm", "about": "why the optimizer state alone loses on chasing: the optimizer "
+                                             "diagnostics of the good agents, with and without the aligned critic slots",
+     "env": WORLDCOMM, "n_agents": 6, "episodes": 3000, "seeds": "first 3",
+     "runs": [maddpg(["--log-every", "500"]),
+              ps([*REMEDY, "--ps-classes", "agent", "--log-every", "500"], "MADDPG-PS --share-optimizer-state"),
+              ps([*REMEDY, "--ps-classes", "agent", "--critic-slots", "aligned", "--log-every", "500"],
+                 "MADDPG-PS both")]},
 ]
 
 
