@@ -5,7 +5,8 @@
 speed_ps_2_3_4_5.json (benchmarks/speed.py)   -> benchmarks/results/speed.png
 curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig5_time.png,
                                                  fig6_time.png, fig7_curves.png, time_n.png, ablation.png,
-                                                 gap.png, mechanism.png (with scalars.csv.gz)
+                                                 gap.png, mechanism.png (with scalars.csv.gz),
+                                                 fig4_readings.png, fig56_readings_time.png, fig7_readings.png
 Figures whose data is not there yet are skipped, with a line saying so.
 """
 
@@ -307,6 +308,102 @@ def plot_gap() -> None:
     print(f"wrote {out}")
 
 
+# The paper's figures again for MADDPG-PS's three readings of I6 and I8 (docs/results.md, "The remedy
+# on the paper's whole matrix"). Each remedy experiment has its own MADDPG runs; the paper's reading
+# is the published runs' (fig4_*, fig67_*: other sessions' code and floats, so only beside them).
+READINGS = (("paper's reading (receivers keep their Adam moments, critics as sent)", "tab:orange", "--"),
+            ("--share-optimizer-state", "tab:green", "-"),
+            ("both: --share-optimizer-state --critic-slots aligned", "tab:red", "-"))
+
+
+def reading_runs(condition: str) -> list[tuple[str, str, str, str, str]]:
+    """(experiment, label, shown label, color, line style) of each curve of a condition: MADDPG,
+    then the three readings, for "spread_n{N}", "tag" and "worldcomm"."""
+    published = {"spread_n3": "fig4_spread", "tag": "fig4_tag", "worldcomm": "fig4_worldcomm"}.get(condition,
+                                                                                              f"fig67_{condition}")
+    (paper, paper_color, paper_style), (optstate, opt_color, _), (both, both_color, _) = READINGS
+    if condition == "worldcomm":  # one experiment holds every reading
+        ours = [("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", optstate, opt_color, "-"),
+                ("remedy_worldcomm", "MADDPG-PS both", both, both_color, "-")]
+    else:
+        ours = [(f"remedy_{condition}", "MADDPG-PS", optstate, opt_color, "-"),
+                (f"remedy_both_{condition}", "MADDPG-PS", both, both_color, "-")]
+    return [(f"remedy_{condition}", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
+            (published, "MADDPG-PS", f"{paper} [published runs]", paper_color, paper_style), *ours]
+
+
+def plot_reading_curves(panels: list[tuple[str, str, str]], out_name: str, title: str) -> None:
+    """panels: (condition, class, title). Mean over seeds with a 95% t interval, per reading."""
+    rows = read_csv("curves.csv")
+    present = [(condition, class_name, panel_title) for condition, class_name, panel_title in panels
+               if any(r["experiment"] == f"remedy_{condition}" for r in rows)]
+    if not present:
+        print(f"skip {out_name}: no remedy curves in curves.csv")
+        return
+    fig, axes = plt.subplots(1, len(present), figsize=(4.6 * len(present), 3.9), squeeze=False)
+    for ax, (condition, class_name, panel_title) in zip(axes[0], present):
+        for experiment, label, shown, color, style in reading_runs(condition):
+            points: dict[int, dict[str, float]] = defaultdict(dict)
+            for r in rows:
+                if r["experiment"] == experiment and r["label"] == label and r["class"] == class_name:
+                    points[int(r["episode"])][r["seed"]] = float(r["return"])
+            if not points:
+                continue
+            episodes = sorted(points)
+            per_seed = [np.array([points[e][s] for e in episodes]) for s in sorted(points[episodes[0]])
+                        if all(s in points[e] for e in episodes)]
+            mean_band(ax, np.array(episodes), per_seed, shown, color, style)
+        ax.set_title(panel_title, fontsize=10)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(f"mean episode return per agent ({class_name})")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
+    out = os.path.join(RESULTS, out_name)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+def plot_reading_times(out_name: str = "fig56_readings_time.png") -> None:
+    """Figs. 5 and 6 for the readings: whole-run time, MADDPG-PS over its condition's MADDPG run of the
+    same seed, per seed and median, beside the paper's ratio."""
+    rows = read_csv("runs.csv")
+    conditions = [("spread_n2", "N=2", PAPER_WHOLE_RUN_RATIO[2]), ("spread_n3", "N=3", PAPER_WHOLE_RUN_RATIO[3]),
+                  ("spread_n4", "N=4", PAPER_WHOLE_RUN_RATIO[4]), ("spread_n5", "N=5", PAPER_WHOLE_RUN_RATIO[5]),
+                  ("tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
+                  ("worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"])]
+    present = [c for c in conditions if any(r["experiment"] == f"remedy_{c[0]}" for r in rows)]
+    if not present:
+        print(f"skip {out_name}: no remedy runs in runs.csv")
+        return
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for k, (condition, _, paper) in enumerate(present):
+        runs = reading_runs(condition)
+        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
+                  if r["experiment"] == runs[0][0] and r["label"] == "MADDPG"}
+        for offset, (experiment, label, shown, color, _) in zip((-0.25, 0.0, 0.25), runs[1:]):
+            ratios = [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
+                      if r["experiment"] == experiment and r["label"] == label and r["seed"] in maddpg]
+            if experiment.startswith("fig"):  # the published runs' ratio is against their own MADDPG runs
+                ratios = stats.time_ratios(rows, experiment)
+            if ratios:
+                ax.plot([k + offset] * len(ratios), ratios, ".", color=color, markersize=5)
+                ax.plot([k + offset - 0.1, k + offset + 0.1], [np.median(ratios)] * 2, "-", color=color, linewidth=2,
+                        label=shown if k == 0 else None)
+        ax.plot([k - 0.4, k + 0.4], [paper] * 2, "k--", linewidth=1, label="paper" if k == 0 else None)
+    ax.axhline(1.0, color="gray", linewidth=0.5)
+    ax.set_xticks(range(len(present)), [name for _, name, _ in present])
+    ax.set_ylabel("MADDPG-PS / MADDPG whole-run time (same seed)")
+    ax.legend(fontsize=7)
+    ax.set_title("Figs. 5 and 6 for each reading (dots: seeds; bars: medians; two runs at a time on 2 cores)",
+                 fontsize=10)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, out_name)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 MECHANISM_LABELS = ("MADDPG", "MADDPG-PS", "MADDPG-PS --share-optimizer-state")
 MECHANISM_TAGS = (("optimizer/param_step/actor/agent", "actor step size (L2)"),
                   ("optimizer/moment_cosine/actor/agent", "actor: cos(Adam m before the step, gradient)"),
@@ -384,3 +481,10 @@ if __name__ == "__main__":
     plot_ablation()
     plot_gap()
     plot_mechanism()
+    plot_reading_curves([("spread_n3", "agent", "cooperative navigation, N=3"),
+                         ("tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
+                         ("worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries")],
+                        "fig4_readings.png", "Fig. 4 for each reading of MADDPG-PS")
+    plot_reading_curves([(f"spread_n{n}", "agent", f"cooperative navigation, N={n}") for n in (2, 3, 4, 5)],
+                        "fig7_readings.png", "Fig. 7 for each reading of MADDPG-PS")
+    plot_reading_times()
