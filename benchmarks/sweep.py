@@ -8,7 +8,8 @@
     python benchmarks/sweep.py run --all --backend ray --address HEAD:6379   # on a Ray cluster (docs/cluster.md)
 
 Each run is a subprocess of maddpg.py or maddpg_ps.py with one torch thread, `--jobs` at a time
-(default: one per core). A run whose summary.json says "finished" is skipped; one that was
+(default: one per core). A run whose summary.json says "finished" is skipped (with --skip-collected, so
+is one whose id is in results/runs.csv: a matrix continued on a new machine); one that was
 stopped (Ctrl-C on the sweep, a closed laptop) left a checkpoint, with its replay buffer, every
 `--checkpoint-every` episodes and continues from it with --resume, exactly as if never stopped.
 Runs live in benchmarks/sweeps/runs/<run id>/ (not committed; `collect` gathers what is).
@@ -260,9 +261,19 @@ def summary_state(run: Run) -> str | None:
     return "failed" if summary.get("status") == "failed" else None
 
 
-def status(run: Run) -> str:
+def collected_ids() -> set[str]:
+    """The ids of the runs in RESULTS_DIR's runs.csv: collected, on this machine or another."""
+    try:
+        with open(os.path.join(RESULTS_DIR, "runs.csv"), newline="") as f:
+            return {row["run_id"] for row in csv.DictReader(f)}
+    except (OSError, KeyError, csv.Error):
+        return set()
+
+
+def status(run: Run, collected: frozenset[str] | set[str] = frozenset()) -> str:
     """finished, running (another process holds it), failed (its last attempt exited with an error,
-    or its summary says failed), resumable (a checkpoint) or new."""
+    or its summary says failed), resumable (a checkpoint), or, with no folder's word on it,
+    collected (its id is in `collected`: its results are committed, its folder is elsewhere) or new."""
     if running(run):
         return "running"
     adopt(run)
@@ -271,13 +282,15 @@ def status(run: Run) -> str:
         return state
     if os.path.exists(failure_path(run)):
         return "failed"
-    return "resumable" if os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")) else "new"
+    if os.path.exists(os.path.join(run.run_dir, "checkpoint.pt")):
+        return "resumable"
+    return "collected" if run.run_id in collected else "new"
 
 
-def status_line(run: Run) -> str:
+def status_line(run: Run, collected: frozenset[str] | set[str] = frozenset()) -> str:
     """`list`'s word for a run; a failed one with why."""
     try:
-        state = status(run)
+        state = status(run, collected)
     except SweepError as error:
         return f"failed     {run.run_id}  ({error})"
     if state == "failed":
@@ -431,10 +444,13 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     checkpoints and stops, no other starts, and the driver exits with 128 + the signal's number once
     they have; the same command continues them. A second signal kills the runs at once. Exit status
     1 when a run failed or another process holds one (a second sweep on the same folder)."""
-    states = {run.run_id: status_or_failed(run) for run in selected}
-    todo = [r for r in selected if states[r.run_id] != "finished"]
-    print(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, {args.jobs} at a time",
-          flush=True)
+    collected = collected_ids() if args.skip_collected else set()
+    states = {run.run_id: status_or_failed(run, collected) for run in selected}
+    todo = [r for r in selected if states[r.run_id] not in ("finished", "collected")]
+    skipped = sum(state == "collected" for state in states.values())
+    print(f"{len(selected)} runs, {len(selected) - len(todo) - skipped} already finished, "
+          + (f"{skipped} already in {os.path.join(RESULTS_DIR, 'runs.csv')}, " if skipped else "")
+          + f"{len(todo)} to run, {args.jobs} at a time", flush=True)
     print(todo_estimate(todo), flush=True)
     signals: list[int] = []
 
@@ -494,10 +510,10 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
         sys.exit(1)
 
 
-def status_or_failed(run: Run) -> str:
+def status_or_failed(run: Run, collected: frozenset[str] | set[str] = frozenset()) -> str:
     """status(), with a run that cannot be handled (SweepError) counted as failed."""
     try:
-        return status(run)
+        return status(run, collected)
     except SweepError:
         return "failed"
 
@@ -698,6 +714,9 @@ def main() -> None:
                         help="parallel runs (default: one per core; with --backend ray, the local Ray's CPUs, or "
                              "with --address a cap on the runs in flight, default none)")
     parser.add_argument("--checkpoint-every", type=int, default=1000, help="episodes between a run's checkpoints")
+    parser.add_argument("--skip-collected", action="store_true",
+                        help="run: count a run whose id is in results/runs.csv as done, so that a matrix continues on "
+                             "a new machine where the earlier runs' folders are not (list marks them `collected`)")
     parser.add_argument("--backend", choices=["local", "ray"], default="local",
                         help="run: local (subprocesses on this machine) or ray (one Ray task per run: docs/cluster.md)")
     parser.add_argument("--address", default=None,
@@ -735,10 +754,12 @@ def main() -> None:
         parser.error(f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else ""))
     selected = [run for name in names for run in matrix[name]]
     if args.action == "list":
-        lines = [status_line(run) for run in selected]
+        collected = collected_ids()
+        lines = [status_line(run, collected) for run in selected]
         statuses = [line.split()[0] for line in lines]
         print("\n".join(lines))
-        print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses) if state != "finished"])))
+        print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses)
+                                                  if state != "finished" and not (state == "collected" and args.skip_collected)])))
     elif args.action == "run" and args.backend == "ray":
         sweep_ray.cmd_run_ray(args, selected)
     elif args.action == "run":

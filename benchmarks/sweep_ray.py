@@ -134,7 +134,8 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    todo = [r for r in selected if sweep.status_or_failed(r) != "finished"]
+    collected = sweep.collected_ids() if args.skip_collected else set()
+    todo = [r for r in selected if sweep.status_or_failed(r, collected) not in ("finished", "collected")]
     if not todo:  # no cluster to start or join for nothing
         say(f"{len(selected)} runs, {len(selected)} already finished, 0 to run")
         return

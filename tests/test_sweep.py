@@ -197,3 +197,40 @@ def test_an_experiment_not_measured_is_estimated_from_the_same_script_on_the_sam
     # nothing known: says so, rather than "under 0.1 core-hours"
     assert sweep.todo_estimate([other_env], str(timings)) == (
         "no estimate of the time: none of the 1 runs has a timing in benchmarks/results/runs.csv")
+
+
+@pytest.mark.unit
+def test_a_collected_run_counts_as_done_only_with_skip_collected(tmp_path):
+    # a new machine: the committed runs.csv holds a run whose folder is not here
+    env = {**ENV, "SWEEP_ROOT": str(tmp_path)}
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import sweep
+
+    runs = sweep.experiments([1], 0.001)["fig4_spread"]
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "runs.csv").write_text(f"experiment,label,run_id\nfig4_spread,MADDPG,{runs[0].run_id}\n")
+    tiny = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001"]
+    listing = subprocess.run([*SWEEP, "list", *tiny], capture_output=True, text=True, env=env, timeout=60)
+    assert listing.returncode == 0, listing.stderr
+    assert f"collected  {runs[0].run_id}" in listing.stdout and f"new        {runs[1].run_id}" in listing.stdout
+    # with both collected, the flag leaves nothing to run; without it both would run (a reproduction
+    # on a new machine reruns what the repository holds)
+    (tmp_path / "results" / "runs.csv").write_text("experiment,label,run_id\n" + "".join(
+        f"fig4_spread,{run.label},{run.run_id}\n" for run in runs))
+    skipped = subprocess.run([*SWEEP, "run", *tiny, "--skip-collected"], capture_output=True, text=True, env=env,
+                             timeout=60)
+    assert skipped.returncode == 0, skipped.stderr
+    assert "2 runs, 0 already finished, 2 already in " in skipped.stdout and ", 0 to run" in skipped.stdout
+    assert not (tmp_path / "sweeps" / "runs" / runs[0].run_id).exists()
+    collected = {runs[0].run_id}
+    monkey_dir = str(tmp_path / "sweeps" / "runs")
+    old_dir, sweep.SWEEP_DIR = sweep.SWEEP_DIR, monkey_dir
+    try:
+        assert [sweep.status(run, collected) for run in runs] == ["collected", "new"]
+        assert [sweep.status(run) for run in runs] == ["new", "new"]
+        os.makedirs(runs[0].run_dir)
+        with open(os.path.join(runs[0].run_dir, "checkpoint.pt"), "wb"):
+            pass
+        assert sweep.status(runs[0], collected) == "resumable"  # a folder's own word comes first
+    finally:
+        sweep.SWEEP_DIR = old_dir
