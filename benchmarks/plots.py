@@ -5,7 +5,7 @@
 speed_ps_2_3_4_5.json (benchmarks/speed.py)   -> benchmarks/results/speed.png
 curves.csv, runs.csv (benchmarks/sweep.py)    -> benchmarks/results/fig4_curves.png, fig5_time.png,
                                                  fig6_time.png, fig7_curves.png, time_n.png, ablation.png,
-                                                 gap.png, mechanism.png (with scalars.csv.gz),
+                                                 gap.png, mechanism.png, mechanism_worldcomm.png (with scalars.csv.gz),
                                                  fig4_readings.png, fig56_readings_time.png, fig7_readings.png
 Figures whose data is not there yet are skipped, with a line saying so.
 """
@@ -404,7 +404,8 @@ def plot_reading_times(out_name: str = "fig56_readings_time.png") -> None:
     print(f"wrote {out}")
 
 
-MECHANISM_LABELS = ("MADDPG", "MADDPG-PS", "MADDPG-PS --share-optimizer-state")
+MECHANISM_COLORS = {"MADDPG": "tab:blue", "MADDPG-PS": "tab:orange", "MADDPG-PS --share-optimizer-state": "tab:green",
+                    "MADDPG-PS both": "tab:red"}
 MECHANISM_TAGS = (("optimizer/param_step/actor/agent", "actor step size (L2)"),
                   ("optimizer/moment_cosine/actor/agent", "actor: cos(Adam m before the step, gradient)"),
                   ("optimizer/param_step/critic/agent", "critic step size (L2)"),
@@ -412,12 +413,13 @@ MECHANISM_TAGS = (("optimizer/param_step/actor/agent", "actor step size (L2)"),
                   ("sharing/staleness/agent", "drawn agent: evolutions since its last step"))
 
 
-def mechanism_series(window: int = 10) -> dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]]:
-    """mechanism_spread's optimizer diagnostics from scalars.csv.gz: per (label, tag), the logged
-    steps and, per seed, the values as a running mean over `window` points."""
+def mechanism_series(experiment: str = "mechanism_spread",
+                     window: int = 10) -> dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]]:
+    """A mechanism experiment's optimizer diagnostics from scalars.csv.gz: per (label, tag), the
+    logged steps and, per seed, the values as a running mean over `window` points."""
     import gzip
 
-    runs = {r["run_id"]: r for r in read_csv("runs.csv") if r["experiment"] == "mechanism_spread"}
+    runs = {r["run_id"]: r for r in read_csv("runs.csv") if r["experiment"] == experiment}
     path = os.path.join(RESULTS, "scalars.csv.gz")
     if not runs or not os.path.exists(path):
         return {}
@@ -438,25 +440,26 @@ def mechanism_series(window: int = 10) -> dict[tuple[str, str], tuple[np.ndarray
     return series
 
 
-def plot_mechanism() -> None:
-    series = mechanism_series()
+def plot_mechanism(experiment: str = "mechanism_spread", out_name: str = "mechanism.png",
+                   scenario: str = "simple_spread N=3") -> None:
+    series = mechanism_series(experiment)
     if not series:
-        print("skipped mechanism.png: no mechanism_spread scalars in benchmarks/results")
+        print(f"skipped {out_name}: no {experiment} scalars in benchmarks/results")
         return
-    colors = {"MADDPG": "tab:blue", "MADDPG-PS": "tab:orange", "MADDPG-PS --share-optimizer-state": "tab:green"}
+    labels = list(dict.fromkeys(label for label, _ in series))
     fig, axes = plt.subplots(1, len(MECHANISM_TAGS), figsize=(4.2 * len(MECHANISM_TAGS), 3.6))
     for ax, (tag, title) in zip(axes, MECHANISM_TAGS):
-        for label in MECHANISM_LABELS:
+        for label in sorted(labels, key=list(MECHANISM_COLORS).index):
             if (label, tag) in series:
                 xs, per_seed = series[(label, tag)]
-                mean_band(ax, xs, per_seed, label, colors[label])
+                mean_band(ax, xs, per_seed, label, MECHANISM_COLORS[label])
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("environment step")
     axes[0].legend(fontsize=7)
-    fig.suptitle("Why the optimizer state matters: simple_spread N=3, the updated agents at each logged policy "
-                 "evolution (running mean of 10 points)", fontsize=10)
+    fig.suptitle(f"Why the optimizer state matters: {scenario}, the sharing class's updated agents at each logged "
+                 "policy evolution (running mean of 10 points)", fontsize=10)
     fig.tight_layout()
-    out = os.path.join(RESULTS, "mechanism.png")
+    out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
@@ -481,6 +484,7 @@ if __name__ == "__main__":
     plot_ablation()
     plot_gap()
     plot_mechanism()
+    plot_mechanism("mechanism_worldcomm", "mechanism_worldcomm.png", "chasing, the good agents")
     plot_reading_curves([("spread_n3", "agent", "cooperative navigation, N=3"),
                          ("tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
                          ("worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries")],

@@ -381,6 +381,58 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
     return lines + [""]
 
 
+# ---------------------------------------------------------------- why the optimizer state matters
+# The optimizer diagnostics of the mechanism_* experiments (scalars.csv.gz, `sweep.py collect
+# --scalars`), of the sharing class's updated agents at each logged policy evolution.
+MECHANISM_TAGS = (("optimizer/param_step/actor", "actor step (L2)"), ("optimizer/param_step/critic", "critic step (L2)"),
+                  ("optimizer/moment_cosine/actor", "actor: cos(first moment, gradient)"),
+                  ("optimizer/moment_cosine/critic", "critic: cos(first moment, gradient)"),
+                  ("sharing/staleness", "staleness (evolutions since the drawn agent's last step)"))
+MECHANISM_EXPERIMENTS = (("mechanism_spread", "agent", "cooperative navigation N=3"),
+                         ("mechanism_worldcomm", "agent", "chasing, the good agents"))
+
+
+def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz")) -> list[str]:
+    """Per experiment and label: each diagnostic's mean over a run's logged evolutions, then the mean
+    over seeds [lowest seed, highest seed], and the final return."""
+    import gzip
+
+    wanted = {experiment: class_name for experiment, class_name, _ in MECHANISM_EXPERIMENTS}
+    runs = {r["run_id"]: r for r in rows if r["experiment"] in wanted}
+    if not runs or not os.path.exists(scalars_path):
+        return []
+    tags = {f"{tag}/{class_name}": tag for tag, _ in MECHANISM_TAGS for class_name in set(wanted.values())}
+    values: dict[tuple[str, str], list[float]] = defaultdict(list)
+    with gzip.open(scalars_path, "rt") as f:
+        for row in csv.DictReader(f):
+            run = runs.get(row["run_id"])
+            if run is not None and row["tag"] == f"{tags.get(row['tag'], '')}/{wanted[run['experiment']]}":
+                values[(row["run_id"], tags[row["tag"]])].append(float(row["value"]))
+    lines = ["## Why the optimizer state matters: the optimizer diagnostics", "",
+             "Each updated agent of the sharing class at every logged policy evolution: mean over the run's logged",
+             "evolutions, then over seeds [lowest seed, highest seed]. Staleness is MADDPG-PS's only (MADDPG: 1).", ""]
+    for experiment, class_name, title in MECHANISM_EXPERIMENTS:
+        mine = [r for r in runs.values() if r["experiment"] == experiment]
+        labels = list(dict.fromkeys(r["label"] for r in mine))
+        if not labels:
+            continue
+        lines += [f"### {experiment}: {title}", "", "| | " + " | ".join(labels) + " |", "| --- |" + " --- |" * len(labels)]
+        for tag, name in MECHANISM_TAGS:
+            cells = []
+            for label in labels:
+                per_run = [statistics.mean(values[(r["run_id"], tag)]) for r in mine
+                           if r["label"] == label and values.get((r["run_id"], tag))]
+                cells.append(f"{statistics.mean(per_run):.3f} [{min(per_run):.3f}, {max(per_run):.3f}] ({len(per_run)})"
+                             if per_run else "")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        finals = []
+        for label in labels:
+            final = [float(r[f"final_return_{class_name}"]) for r in mine if r["label"] == label]
+            finals.append(f"{statistics.mean(final):.2f}")
+        lines += [f"| final return per agent ({class_name}, last 1000 episodes) | " + " | ".join(finals) + " |", ""]
+    return lines
+
+
 def main() -> None:
     path = os.path.join(RESULTS, "runs.csv")
     if not os.path.exists(path):
@@ -454,6 +506,7 @@ def main() -> None:
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
                        UNPAIRED_REMEDY)
+    lines += mechanism_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))
