@@ -381,6 +381,88 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
     return lines + [""]
 
 
+# ---------------------------------------------------------------- the default, by the rule
+# docs/results.md, "How the default is chosen" (written before N=2's and N=5's results): per paper
+# condition and reading of I6/I8, MADDPG-PS minus MADDPG, final return per agent of the sharing
+# class; a reading qualifies when no condition's 95% interval lies wholly below zero, and the
+# qualifying one with the larger mean difference is the default. The paper's reading is the
+# published runs (fig4_*, fig67_*: each with its own MADDPG runs); the two remedies are the remedy
+# experiments' (their own MADDPG runs, both remedies against the same condition's remedy_* MADDPG).
+READING_NAMES = ("the paper's", "--share-optimizer-state", "both")
+READING_CONDITIONS = [  # (condition, class, {reading: (MADDPG-PS experiment, label, MADDPG experiment)})
+    *[(f"cooperative navigation N={n}", "agent",
+       {"the paper's": ("fig4_spread" if n == 3 else f"fig67_spread_n{n}", "MADDPG-PS", "fig4_spread" if n == 3 else f"fig67_spread_n{n}"),
+        "--share-optimizer-state": (f"remedy_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}"),
+        "both": (f"remedy_both_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}")}) for n in (2, 3, 4, 5)],
+    ("predator-prey, the predators", "adversary",
+     {"the paper's": ("fig4_tag", "MADDPG-PS", "fig4_tag"), "--share-optimizer-state": ("remedy_tag", "MADDPG-PS", "remedy_tag"),
+      "both": ("remedy_both_tag", "MADDPG-PS", "remedy_tag")}),
+    ("chasing, the good agents", "agent",
+     {"the paper's": ("fig4_worldcomm", "MADDPG-PS", "fig4_worldcomm"),
+      "--share-optimizer-state": ("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", "remedy_worldcomm"),
+      "both": ("remedy_worldcomm", "MADDPG-PS both", "remedy_worldcomm")}),
+]
+
+
+def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
+    """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both
+    sides have at least two seeds."""
+    out = {}
+    for condition, class_name, readings in READING_CONDITIONS:
+        for reading, (ps_experiment, ps_label, maddpg_experiment) in readings.items():
+            ps = [float(r[f"final_return_{class_name}"]) for r in rows if r["experiment"] == ps_experiment and r["label"] == ps_label]
+            maddpg = [float(r[f"final_return_{class_name}"]) for r in rows
+                      if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"]
+            if len(ps) >= 2 and len(maddpg) >= 2:
+                out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
+    return out
+
+
+def chosen_reading(differences: dict[tuple[str, str], dict]) -> tuple[str | None, dict[str, str]]:
+    """The rule: each reading's verdict, and the default (None while a condition lacks a reading's
+    runs, or when none qualifies)."""
+    conditions = [condition for condition, _, _ in READING_CONDITIONS]
+    verdicts, means = {}, {}
+    for reading in READING_NAMES:
+        cells = [differences.get((condition, reading)) for condition in conditions]
+        below = [condition for condition, cell in zip(conditions, cells) if cell and cell["high"] < 0]
+        missing = [condition for condition, cell in zip(conditions, cells) if not cell]
+        if below:
+            verdicts[reading] = "below MADDPG on " + ", ".join(below)
+        elif missing:
+            verdicts[reading] = "not run on " + ", ".join(missing)
+        else:
+            means[reading] = statistics.mean(cell["diff"] for cell in cells)
+            verdicts[reading] = f"qualifies (mean difference {means[reading]:+.2f})"
+    complete = all((condition, reading) in differences for condition in conditions for reading in READING_NAMES)
+    return (max(means, key=means.get) if means and complete else None), verdicts
+
+
+def reading_lines(rows: list[dict]) -> list[str]:
+    differences = reading_differences(rows)
+    if not differences:
+        return []
+    lines = ["## The default, by the rule", "",
+             "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
+             "seeds MADDPG-PS + MADDPG; bold: the interval lies wholly below zero. The rule: docs/results.md, \"How the default",
+             "is chosen\".", "", "| condition | " + " | ".join(READING_NAMES) + " |", "| --- |" + " --- |" * len(READING_NAMES)]
+    for condition, _, _ in READING_CONDITIONS:
+        cells = []
+        for reading in READING_NAMES:
+            cell = differences.get((condition, reading))
+            if cell is None:
+                cells.append("not run")
+                continue
+            text = (f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
+                    f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})")
+            cells.append(f"**{text}**" if cell["high"] < 0 else text)
+        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
+    default, verdicts = chosen_reading(differences)
+    lines += [""] + [f"- {reading}: {verdict}" for reading, verdict in verdicts.items()]
+    lines += ["", f"The rule's default: {default if default else 'none yet'}.", ""]
+    return lines
+
+
 # ---------------------------------------------------------------- why the optimizer state matters
 # The optimizer diagnostics of the mechanism_* experiments (scalars.csv.gz, `sweep.py collect
 # --scalars`), of the sharing class's updated agents at each logged policy evolution.
@@ -506,7 +588,7 @@ def main() -> None:
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
                        UNPAIRED_REMEDY)
-    lines += mechanism_lines(rows)
+    lines += reading_lines(rows) + mechanism_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))

@@ -234,3 +234,36 @@ def test_a_collected_run_counts_as_done_only_with_skip_collected(tmp_path):
         assert sweep.status(runs[0], collected) == "resumable"  # a folder's own word comes first
     finally:
         sweep.SWEEP_DIR = old_dir
+
+
+@pytest.mark.unit
+def test_the_default_rule_picks_the_reading_below_maddpg_nowhere():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    conditions = [condition for condition, _, _ in stats.READING_CONDITIONS]
+
+    def cell(diff, low, high):
+        return {"diff": diff, "low": low, "high": high, "p": 0.5, "seeds": (5, 5)}
+
+    differences = {}
+    for condition in conditions:
+        differences[(condition, "the paper's")] = cell(-1.0, -1.5, -0.5)  # below everywhere
+        differences[(condition, "--share-optimizer-state")] = cell(+2.0, +1.0, +3.0)
+        differences[(condition, "both")] = cell(+0.5, -0.5, +1.5)
+    # the larger mean difference wins among the readings that qualify
+    assert stats.chosen_reading(differences)[0] == "--share-optimizer-state"
+    # one condition's interval wholly below zero disqualifies a reading, however large its mean
+    differences[(conditions[-1], "--share-optimizer-state")] = cell(-2.0, -3.0, -0.1)
+    default, verdicts = stats.chosen_reading(differences)
+    assert default == "both" and verdicts["--share-optimizer-state"] == f"below MADDPG on {conditions[-1]}"
+    # an interval that touches zero is not below it
+    differences[(conditions[0], "both")] = cell(-0.5, -1.0, 0.0)
+    assert stats.chosen_reading(differences)[0] == "both"
+    # no default while a condition has not been run
+    del differences[(conditions[0], "both")]
+    default, verdicts = stats.chosen_reading(differences)
+    assert default is None and verdicts["both"] == f"not run on {conditions[0]}"
+    # none qualifying: none
+    differences[(conditions[0], "both")] = cell(-1.0, -2.0, -0.2)
+    assert stats.chosen_reading(differences)[0] is None
