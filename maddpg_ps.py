@@ -233,10 +233,10 @@ class Args:
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
     """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
-    critic_slots: Literal["sender", "aligned"] = "sender"
-    """a shared critic as sent (sender; the paper) or with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8)"""
-    share_optimizer_state: bool = False
-    """if toggled, receivers' Adam moments are shared like their parameters (beyond the paper; I6: off, each keeps its own)"""
+    critic_slots: Literal["sender", "aligned"] = "aligned"
+    """a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper)"""
+    share_optimizer_state: bool = True
+    """receivers' Adam moments are shared like their parameters (beyond the paper; I6); --no-share-optimizer-state: each keeps its own (the paper)"""
 
     # Progress, logging, checkpoints, evaluation
     print_every: int = 500

@@ -10,7 +10,8 @@ An experiment is a dict:
               condition studied); else --paper-budget gives the paper's PAPER_EPISODES;
   seeds       which of the --seeds it runs: "all", "first", "first 3", or "at least 6" (--seeds,
               then the next ones, up to the paper's six);
-  runs        per seed, in this order, each a dict: script, label (its curve), flags (after the env's).
+  runs        per seed, in this order, each a dict: script, label (its curve), flags (after the env's),
+              and pinned (maddpg_ps.py: the paper's reading of what flags leave unsaid; see ps()).
 Each seed's runs follow each other, so that a sweep stopped part way has every configuration of the
 seeds it reached, and two jobs run the two scripts of a seed side by side. sweep.experiments() turns
 this into the Run objects; the order here is the order of `list` and `run --all`.
@@ -35,8 +36,17 @@ def maddpg(flags: list[str] | tuple[str, ...] = ()) -> dict:
     return {"script": "maddpg.py", "label": "MADDPG", "flags": list(flags)}
 
 
+# MADDPG-PS's defaults were the paper's reading when most of these experiments ran: receivers kept
+# their own Adam moments and shared critics went as sent. Now both remedies are the default
+# (docs/implementation.md, I6 and I8), so every maddpg_ps.py run states the reading it leaves unsaid
+# as the paper's: `pinned`, passed to the script and left out of the run's id, so that the
+# committed results keep their ids and every experiment runs what it ran.
+PAPER_READING = {"--share-optimizer-state": ["--no-share-optimizer-state"], "--critic-slots": ["--critic-slots", "sender"]}
+
+
 def ps(flags: list[str], label: str = "MADDPG-PS") -> dict:
-    return {"script": "maddpg_ps.py", "label": label, "flags": list(flags)}
+    pinned = [word for flag, words in PAPER_READING.items() if flag not in flags for word in words]
+    return {"script": "maddpg_ps.py", "label": label, "flags": list(flags), "pinned": pinned}
 
 
 def both(ps_flags: list[str]) -> list[dict]:

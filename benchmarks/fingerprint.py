@@ -42,10 +42,12 @@ SHORT = ["--total-episodes", "30", "--learning-starts", "256", "--batch-size", "
 SPREAD3 = ["--env", "simple_spread", "--n-agents", "3"]
 RUNS: dict[str, tuple[str, list[str]]] = {
     "maddpg_spread3": ("maddpg.py", SPREAD3),
-    "ps_spread3": ("maddpg_ps.py", SPREAD3),
-    "ps_spread3_optstate": ("maddpg_ps.py", [*SPREAD3, "--share-optimizer-state"]),
+    # MADDPG-PS's runs state their reading of I6 and I8 in full: they were made under other defaults
+    "ps_spread3": ("maddpg_ps.py", [*SPREAD3, "--no-share-optimizer-state", "--critic-slots", "sender"]),
+    "ps_spread3_optstate": ("maddpg_ps.py", [*SPREAD3, "--share-optimizer-state", "--critic-slots", "sender"]),
     "ps_worldcomm_aligned": ("maddpg_ps.py", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4",
-                                              "--ps-classes", "agent", "--critic-slots", "aligned"]),
+                                              "--ps-classes", "agent", "--critic-slots", "aligned",
+                                              "--no-share-optimizer-state"]),
 }
 NETWORKS = ("actor", "critic", "target_actor", "target_critic")
 

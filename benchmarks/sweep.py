@@ -71,6 +71,9 @@ class Run:
     episodes: int
     label: str  # the curve this run belongs to, e.g. "MADDPG-PS alpha=0.5"
     tags: dict = field(default_factory=dict, hash=False, compare=False)
+    # flags passed after `extra` but left out of the id: the reading an older experiment left to the
+    # defaults of its day (experiments.PAPER_READING), so that its committed results keep their ids
+    pinned: tuple[str, ...] = ()
 
     @property
     def run_id(self) -> str:
@@ -101,7 +104,8 @@ def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> d
             for variant in spec["runs"]:
                 runs.append(Run(spec["name"], variant["script"], tuple(variant.get("env", spec.get("env"))),
                                 tuple(variant["flags"]), seed, n(spec["episodes"], spec.get("own_budget", False)),
-                                variant["label"], {"n_agents": variant.get("n_agents", spec.get("n_agents"))}))
+                                variant["label"], {"n_agents": variant.get("n_agents", spec.get("n_agents"))},
+                                tuple(variant.get("pinned", ()))))
     return matrix
 # The committed timings, not RESULTS_DIR's: SWEEP_ROOT moves the results (the tests' tiny runs)
 # but the estimate should stay the one measured on the project's machine.
@@ -295,7 +299,7 @@ def command_of(run: Run, checkpoint_every: int, numerics: str = "portable") -> l
     if os.path.exists(checkpoint) and summary_state(run) != "finished":
         return [sys.executable, os.path.join(ROOT, run.script), "--resume", checkpoint,
                 "--total-episodes", str(run.episodes), "--numerics", numerics]
-    return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, "--seed", str(run.seed),
+    return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, *run.pinned, "--seed", str(run.seed),
             "--total-episodes", str(run.episodes), "--numerics", numerics, "--torch-threads", "1",
             "--checkpoint-every", str(checkpoint_every),
             "--save-model", "--checkpoint-buffer", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,

@@ -40,7 +40,9 @@ def random_policy_returns(seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_trained_policy_beats_random(script, tmp_path):
-    extra = ["--share-every", "100", "--alpha", "0.95"] if script == "maddpg_ps.py" else []
+    # the paper's reading of I6 and I8, under which the bars' power was measured (not the defaults)
+    extra = (["--share-every", "100", "--alpha", "0.95", "--no-share-optimizer-state", "--critic-slots", "sender"]
+             if script == "maddpg_ps.py" else [])
     result = run(script, *BUDGET, "--total-episodes", EPISODES[script], *extra, output_dir=tmp_path, timeout=400)
     assert result.returncode == 0, result.stderr
     evaluation = summary_of(only_run_dir(tmp_path))["evaluation"]

@@ -1,6 +1,7 @@
 """The policy evolution of each script, by hand: who takes a gradient step, who moves by sharing."""
 
 import copy
+import dataclasses
 import importlib
 
 import numpy as np
@@ -89,6 +90,8 @@ def test_maddpg_updates_every_agent_once_in_order(monkeypatch):
 def test_maddpg_ps_draws_one_agent_updates_it_and_shares_it(due):
     ps = importlib.import_module("maddpg_ps")
     agents, networks, optimizers, buffer, args = setup(ps, 5)
+    # Algorithm 1 as published: receivers keep their own Adam state (I6) and critics go as sent (I8)
+    args = dataclasses.replace(args, share_optimizer_state=False, critic_slots="sender")
     classes = {"agent": [0, 1, 2], "adversary": [3, 4]}  # only "agent" shares; "adversary" trains as in MADDPG
     drawn = [0, 1, 2][np.random.default_rng(9).integers(3)]  # the draw of [Alg1 L8], from the same stream
     # [Alg1 L12]: the class last shared 100 * due steps ago, and shares every 100 steps: `due` shares fall due

@@ -53,8 +53,9 @@ def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
 
 
 def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
+    # critics as sent (I8's paper reading): the default, aligned, sends each receiver a column-permuted copy
     result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
-                 "--ps-classes", "adversary", "--save-model", output_dir=tmp_path / "all")
+                 "--ps-classes", "adversary", "--critic-slots", "sender", "--save-model", output_dir=tmp_path / "all")
     assert result.returncode == 0, result.stderr
     _, checkpoint = final(only_run_dir(tmp_path / "all"))
     for kind in KINDS:
