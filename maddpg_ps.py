@@ -3,7 +3,10 @@
 # 2019; shared/paper), on the mpe2 particle environments. This file is maddpg.py with only what the
 # method changes: `diff maddpg.py maddpg_ps.py` reads as the paper's contribution.
 # README.md, "Implementation details", lists every departure (DEVIATION Dn below) and every choice
-# where the paper is open (In below).
+# where the paper is open (In below). Two of those choices go beyond the paper by default, because
+# its own reading ends below MADDPG (docs/results.md, "How the default is chosen"): receivers take
+# the sender's Adam moments (I6) and a shared critic is re-slotted to its receiver (I8).
+# `--no-share-optimizer-state --critic-slots sender` runs the paper's reading.
 #
 # Algorithm 1 of the paper (MADDPG via Parameters Sharing), as the lines are tagged in this file:
 #  [Alg1 L1]  Initialize environment, agents network parameters
