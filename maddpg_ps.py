@@ -3,7 +3,10 @@
 # 2019; shared/paper), on the mpe2 particle environments. This file is maddpg.py with only what the
 # method changes: `diff maddpg.py maddpg_ps.py` reads as the paper's contribution.
 # README.md, "Implementation details", lists every departure (DEVIATION Dn below) and every choice
-# where the paper is open (In below).
+# where the paper is open (In below). Two of those choices go beyond the paper by default, because
+# its own reading ends below MADDPG (docs/results.md, "How the default is chosen"): receivers take
+# the sender's Adam moments (I6) and a shared critic is re-slotted to its receiver (I8).
+# `--no-share-optimizer-state --critic-slots sender` runs the paper's reading.
 #
 # Algorithm 1 of the paper (MADDPG via Parameters Sharing), as the lines are tagged in this file:
 #  [Alg1 L1]  Initialize environment, agents network parameters
@@ -233,10 +236,10 @@ class Args:
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
     """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
-    critic_slots: Literal["sender", "aligned"] = "sender"
-    """a shared critic as sent (sender; the paper) or with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8)"""
-    share_optimizer_state: bool = False
-    """if toggled, receivers' Adam moments are shared like their parameters (beyond the paper; I6: off, each keeps its own)"""
+    critic_slots: Literal["sender", "aligned"] = "aligned"
+    """a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper)"""
+    share_optimizer_state: bool = True
+    """receivers' Adam moments are shared like their parameters (beyond the paper; I6); --no-share-optimizer-state: each keeps its own (the paper)"""
 
     # Progress, logging, checkpoints, evaluation
     print_every: int = 500
