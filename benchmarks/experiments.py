@@ -130,9 +130,10 @@ EXPERIMENTS: list[dict] = [
     {"name": "remedy_both_tag", "about": "both remedies, predator-prey; the reference: remedy_tag's MADDPG",
      "env": TAG, "n_agents": 4, "episodes": 5000, "own_budget": True,
      "runs": [ps([*REMEDY, "--critic-slots", "aligned", "--ps-classes", "adversary"])]},
-    {"name": "remedy_spread60k_team", "about": "the remedy at the paper's budget, shared reward and six seeds",
+    {"name": "remedy_spread60k_team", "about": "the default (both remedies) at the paper's budget, shared reward and "
+                                               "six seeds",
      "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
-     "seeds": "at least 6", "runs": both(REMEDY)},
+     "seeds": "at least 6", "runs": both([*REMEDY, "--critic-slots", "aligned"])},
     {"name": "mechanism_spread", "about": "why the optimizer state matters: the optimizer diagnostics every 5 "
                                           "policy evolutions (collect with --scalars)",
      "env": SPREAD3, "n_agents": 3, "episodes": 3000, "seeds": "first 3",

@@ -249,7 +249,7 @@ REMEDY_CONDITIONS = [
                 ps_label=f"MADDPG-PS {label}", short=f"chasing, {what}")
       for what, label in (("--share-optimizer-state", "--share-optimizer-state"),
                           ("--critic-slots aligned", "--critic-slots aligned"), ("both", "both"))],
-    Condition("shared reward, the paper's 60000 episodes, --share-optimizer-state", "remedy_spread60k_team",
+    Condition("shared reward, the paper's 60000 episodes, both (the default)", "remedy_spread60k_team",
               "remedy_spread60k_team", team=True, short="60000 ep, shared reward"),
 ]
 GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
