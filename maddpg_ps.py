@@ -916,7 +916,7 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
             "share": np.random.default_rng([args.seed, 2])}
     schedule = ShareSchedule.start(args, classes, sharing_classes, rngs["share"])
     stop = StopRequest()  # from here on a signal stops the run after an episode, with its checkpoint
-    run = open_run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, schedule)
+    run = Run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, schedule)
     print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
           + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
           + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run.run_dir}",
@@ -925,10 +925,8 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
     acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
     del checkpoint  # restored: its copy of the buffer (up to 0.5 GB) is not held for the rest of the run
-    state = run.state
-    progress = Progress(run)
     try:
-        while state.episode < args.total_episodes:  # [L1] [Alg1 L2]
+        while run.episode < args.total_episodes:  # [L1] [Alg1 L2]
             obs = joint_observation(obs_dict, names, id_features)
             episode_return = np.zeros(n_agents)
             for step in range(args.max_cycles):  # [L4] [Alg1 L3]
@@ -936,7 +934,7 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
                 joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
                 # [L6] [Alg1 L5]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    env_actions(joint_action, names, agents.action_slices, state.global_step))
+                    env_actions(joint_action, names, agents.action_slices, run.global_step))
                 next_obs = joint_observation(next_obs_dict, names, id_features)
                 rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
@@ -946,30 +944,30 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
                 buffer.add(obs, joint_action, rewards, next_obs, terminated)
                 obs = next_obs  # [L8]
                 episode_return += rewards
-                state.global_step += 1
+                run.global_step += 1
 
-                if buffer.size >= args.learning_starts and state.global_step % args.train_every == 0:
-                    distances_before = progress.distances(sharing_classes) if progress.log_due() else {}
-                    before = progress.optimizer_snapshot()  # at log steps only: a diagnostic
+                if buffer.size >= args.learning_starts and run.global_step % args.train_every == 0:
+                    distances_before = run.distances(sharing_classes) if run.log_due() else {}
+                    before = run.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
-                    losses = policy_evolution(buffer, agents, rngs["minibatch"], args, device, schedule, state.global_step,
-                                              state.episode)  # [Alg1 L7]-[Alg1 L16]
+                    losses = policy_evolution(buffer, agents, rngs["minibatch"], args, device, schedule, run.global_step,
+                                              run.episode)  # [Alg1 L7]-[Alg1 L16]
                     acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
-                    state.policy_evolution_seconds += time.perf_counter() - update_start
-                    state.policy_evolutions += 1
-                    check_finite(losses, networks, names, state.global_step)
-                    progress.log_losses(losses, schedule.interval(state.episode), distances_before, before)
-                    state.last_update.update({i: state.policy_evolutions for i in losses})
+                    run.policy_evolution_seconds += time.perf_counter() - update_start
+                    run.policy_evolutions += 1
+                    check_finite(losses, networks, names, run.global_step)
+                    run.log_losses(losses, schedule.interval(run.episode), distances_before, before)
+                    run.last_update.update({i: run.policy_evolutions for i in losses})
 
                 if terminated or any(truncations.values()):
                     break
 
-            progress.end_episode(episode_return)
-            if stop.signals or run.writer.error:  # a signal, or a log that cannot be written (LogWriter)
+            run.end_episode(episode_return)
+            if stop.signals or run.log_error:  # a signal, or a log that cannot be written (Run.log)
                 break
-            if args.checkpoint_every and state.episode % args.checkpoint_every == 0 and state.episode < args.total_episodes:
+            if args.checkpoint_every and run.episode % args.checkpoint_every == 0 and run.episode < args.total_episodes:
                 run.checkpoint()
-            if state.episode < args.total_episodes:
+            if run.episode < args.total_episodes:
                 obs_dict, _ = env.reset()  # [L3] after the checkpoint, which holds the env's stream before it
     except (NonFiniteError, WriteError) as error:  # diverged, or a full disk: one line, the last checkpoint kept
         run.fail(error)
@@ -981,8 +979,7 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
 # returns.csv, summary.json, signals, progress and TensorBoard logs: main() and train() call these,
 # and none of it changes a number.
 def fail(message: str, status: int = 2) -> NoReturn:
-    """One `error:` line, then exit: status 2 for bad input and for a run that diverged, 1 for a file
-    that could not be written during the run."""
+    """One `error:` line, then exit: 2 for bad input and for a run that diverged, 1 for a file that could not be written."""
     print(f"error: {message}", file=sys.stderr)
     sys.exit(status)
 
@@ -995,33 +992,24 @@ def guard(function: Callable[..., Any], *arguments: Any) -> Any:
         fail(str(error))
 
 
-def format_duration(seconds: float) -> str:
-    seconds = int(max(seconds, 0))
-    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
-
-
 # 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
 CHECKPOINT_FORMAT = 3
-
-
 # Flags a resumed run may change; every other flag must match the checkpoint's value.
 RESUME_OVERRIDABLE = {
     "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
     "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
 }
-
-
 # Flags that make no sense with --evaluate: the run's bookkeeping and the algorithm's training settings
 TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track", "total_episodes",
                  "learning_rate", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "train_every",
                  "grad_clip", "logit_reg", "ps_classes", "share_every", "alpha", "share_nets", "share_schedule",
                  "share_every_end", "share_schedule_fraction", "share_noise", "critic_slots", "share_optimizer_state"}
-
-
-# The integer flags' least values (validate_args)
+# The integer flags' least values
 MINIMUMS = {"seed": 0, "max_cycles": 1, "total_episodes": 1, "batch_size": 1, "buffer_size": 1, "train_every": 1,
             "hidden_dim": 1, "logit_reg": 0, "torch_threads": 1, "print_every": 1, "log_every": 1, "checkpoint_every": 0,
             "eval_episodes": 1, "share_every": 1, "share_every_end": 1}
+EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
+EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
 def validate_args(args: Args) -> None:
@@ -1030,6 +1018,10 @@ def validate_args(args: Args) -> None:
         if not ok:
             raise ConfigError(message)
 
+    def utf8(text: str) -> bool:  # argv's undecodable bytes arrive as lone surrogates, which UTF-8 cannot encode
+        return not re.search("[\ud800-\udfff]", text)
+
+    defaults = Args()
     need(args.numerics == NUMERICS or args.evaluate is not None,
          f"this run was made with --numerics {args.numerics}: resume it with --numerics {args.numerics}, so that it "
          f"goes on with the same floats (the mode must be known before torch loads)")
@@ -1039,12 +1031,16 @@ def validate_args(args: Args) -> None:
     if args.reward == "team":
         mpe_utils.check_team_reward(args.env)
     need(args.output_dir != "", "--output-dir must name a folder (default: runs)")
-    try:
-        args.output_dir.encode("utf-8")
-    except UnicodeEncodeError:
-        need(False, f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
-    problem = exp_name_problem(args.exp_name)
-    need(problem is None, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
+    need(utf8(args.output_dir), f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
+    name, size = args.exp_name, len(args.exp_name.encode("utf-8", "surrogatepass"))
+    shown = repr(name if len(name) <= 60 else name[:60] + "...")
+    for bad, problem in ((not utf8(name), f"is not valid UTF-8 ({name!r})"),
+                         (not 1 <= size <= EXP_NAME_MAX_BYTES,
+                          f"must be 1 to {EXP_NAME_MAX_BYTES} bytes long, got {size}: {shown}"),
+                         ("/" in name or "\\" in name or os.sep in name, f"must not contain a path separator, got {shown}"),
+                         (".." in name, f"must not contain '..', got {shown}"),
+                         (not name.isprintable(), f"must be printable, got {shown}")):
+        need(not bad, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
     for field, minimum in MINIMUMS.items():
         need(getattr(args, field) >= minimum, f"{mpe_utils.flag_name(field)} must be >= {minimum}, got {getattr(args, field)}")
     need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
@@ -1059,24 +1055,18 @@ def validate_args(args: Args) -> None:
          f"--share-nets takes distinct names among {', '.join(SHARE_NETS)}, got {' '.join(args.share_nets) or 'none'}")
     need(0.0 < args.share_schedule_fraction <= 1.0,
          f"--share-schedule-fraction must be in (0, 1], got {args.share_schedule_fraction}")
-    if args.share_schedule == "constant":
-        defaults = Args()
-        for field in ("share_every_end", "share_schedule_fraction"):
-            need(getattr(args, field) == getattr(defaults, field),
-                 f"{mpe_utils.flag_name(field)} does not apply to --share-schedule constant")
+    for field in ("share_every_end", "share_schedule_fraction") if args.share_schedule == "constant" else []:
+        need(getattr(args, field) == getattr(defaults, field),
+             f"{mpe_utils.flag_name(field)} does not apply to --share-schedule constant")
     need(np.isfinite(args.share_noise) and args.share_noise >= 0, f"--share-noise must be >= 0, got {args.share_noise}")
     need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
     need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
-    if args.evaluate:
-        defaults = Args()
-        for field in sorted(TRAINING_ONLY):
-            need(getattr(args, field) == getattr(defaults, field),
-                 f"{mpe_utils.flag_name(field)} does not apply to --evaluate")
+    for field in sorted(TRAINING_ONLY) if args.evaluate else []:
+        need(getattr(args, field) == getattr(defaults, field), f"{mpe_utils.flag_name(field)} does not apply to --evaluate")
     if args.track:
-        try:
-            import wandb  # noqa: F401
-        except ImportError:
-            raise ConfigError("--track needs wandb, which is not installed (pip install wandb)")
+        import importlib.util  # whether wandb is there, without its slow import
+
+        need(importlib.util.find_spec("wandb") is not None, "--track needs wandb, which is not installed (pip install wandb)")
 
 
 def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str],
@@ -1089,9 +1079,10 @@ def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[
                              f"of agent {names[bad_agents[0]]} at env step {global_step}")
 
 
-def cpu_identity() -> dict[str, str]:
-    """The CPU's vendor and model as its CPUID instruction reports them, so that a run under an
-    emulator (qemu-user, whose /proc/cpuinfo is the host's) records the emulated CPU; "unknown" off x86-64."""
+def numerics_record() -> dict[str, Any]:
+    """What decides a run's floats on a CPU (docs/running.md, "Reproducibility"): the mode, the caps in
+    force, the CPU as its CPUID instruction reports it (so that a run under an emulator, qemu-user, whose
+    /proc/cpuinfo is the host's, records the emulated CPU), torch's kernels and the libraries' versions."""
     try:
         import ctypes
         import mmap
@@ -1102,88 +1093,60 @@ def cpu_identity() -> dict[str, str]:
         function = ctypes.CFUNCTYPE(None, ctypes.c_uint32, ctypes.c_uint32, ctypes.c_void_p)(
             ctypes.addressof(ctypes.c_char.from_buffer(memory)))
 
-        def registers(leaf: int) -> bytes:
+        def cpuid(leaf: int) -> bytes:
             out = (ctypes.c_uint32 * 4)()
             function(leaf, 0, ctypes.addressof(out))
             return bytes(out)  # eax, ebx, ecx, edx
 
-        leaf0 = registers(0)
+        leaf0 = cpuid(0)
         vendor = (leaf0[4:8] + leaf0[12:16] + leaf0[8:12]).decode("ascii", "replace")  # ebx, edx, ecx
-        model = b"".join(registers(leaf) for leaf in (0x80000002, 0x80000003, 0x80000004))
-        return {"vendor": vendor, "model": model.split(b"\0")[0].decode("ascii", "replace").strip()}
+        model = b"".join(cpuid(leaf) for leaf in (0x80000002, 0x80000003, 0x80000004))
+        cpu = {"vendor": vendor, "model": model.split(b"\0")[0].decode("ascii", "replace").strip()}
     except Exception:  # not x86-64, or no executable memory: the record says so, the run goes on
-        return {"vendor": "unknown", "model": "unknown"}
-
-
-def numerics_record() -> dict[str, Any]:
-    """What decides a run's floats on a CPU (docs/running.md, "Reproducibility"): the mode, the caps
-    in force, the CPU as its kernels see it, and the libraries' versions."""
+        cpu = {"vendor": "unknown", "model": "unknown"}
     mkl = re.search(r"Math Kernel Library Version ([0-9.]+)", torch.__config__.show())
     in_force = {name: os.environ.get(name) for name in PORTABLE_NUMERICS}
     return {
         # what is in force, whatever set it: native (no cap: the default, or a CPU without AVX2),
         # portable (every cap), or custom (some, or other values, set by hand)
         "mode": "portable" if in_force == PORTABLE_NUMERICS else "native" if not any(in_force.values()) else "custom",
-        "settings": in_force, **cpu_identity(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "settings": in_force, **cpu, "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "torch": torch.__version__, "numpy": np.__version__, "mkl": mkl.group(1) if mkl else None,
     }
 
 
 class WriteError(RuntimeError):
-    """A file of the run could not be written (a full disk, a folder made read-only): the run stops
-    with one line naming the file and the cause."""
+    """A file of the run could not be written (a full disk, a folder made read-only): one line names it and why."""
 
 
-def atomic_write_bytes(path: str, write: Callable[[str], None]) -> None:
-    """Write through a temporary file in the same folder, then rename: never half-written. A write
-    that fails is a WriteError, and the file stays as it was (the last good checkpoint)."""
+def write_atomically(path: str, write: Callable[[Any], Any]) -> None:
+    """write(binary file) into a temporary beside `path`, then a rename: never half-written. A failed
+    write is a WriteError, and the file stays as it was (the last good checkpoint)."""
     tmp = f"{path}.tmp{os.getpid()}"
     try:
-        write(tmp)
+        with open(tmp, "wb") as f:
+            try:
+                write(f)
+            except RuntimeError as error:  # torch.save's "enforce fail at inline_container.cc", which hides why
+                if not isinstance(error.__context__, OSError):
+                    raise
+                raise error.__context__ from None
         os.replace(tmp, path)
     except OSError as error:
         raise WriteError(f"cannot write {path!r}: {error.strerror or error}") from None
     finally:
         with contextlib.suppress(OSError):  # where it cannot be removed now, the next resume removes it
-            if os.path.exists(tmp):
-                os.remove(tmp)
+            os.remove(tmp)
 
 
-class KeepsWriteError:
-    """A binary file for torch.save that keeps the OSError of a failed write: torch.save turns it
-    into a RuntimeError that does not say why ("enforce fail at inline_container.cc")."""
-
-    def __init__(self, file: Any):
-        self.file, self.error = file, None
-
-    def write(self, data: Any) -> int:
-        try:
-            return self.file.write(data)
-        except OSError as error:
-            self.error = error
-            raise
-
-    def flush(self) -> None:
-        self.file.flush()
-
-
-def save_torch(payload: dict[str, Any], path: str) -> None:
-    """torch.save into `path`; a write that fails is the OSError that says why."""
-    with open(path, "wb") as f:
-        file = KeepsWriteError(f)
-        try:
-            torch.save(payload, file)
-        except RuntimeError:
-            if file.error is None:
-                raise
-            raise file.error from None
+def write_json(path: str, data: dict[str, Any]) -> None:
+    write_atomically(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
 def payload_digest(payload: Any) -> str:
     """The SHA-256 of a checkpoint's contents, whatever torch's file layout: every key, string and
-    number, and every tensor's dtype, shape and bytes, in order. Saved beside them and recomputed
-    by load_checkpoint: torch.load checks no sum, so one changed byte would otherwise load as a
-    changed weight or random state, silently."""
+    number, and every tensor's dtype, shape and bytes, in order. torch.load checks no sum, so one
+    changed byte would otherwise load as a changed weight or random state, silently."""
     digest = hashlib.sha256()
 
     def feed(item: Any) -> None:
@@ -1212,21 +1175,16 @@ def payload_digest(payload: Any) -> str:
     return digest.hexdigest()
 
 
-TEMPORARY_NAME = re.compile(r"\.tmp(\d+)$")  # atomic_write_bytes: NAME.tmpPID
-
-
 def lock_run_dir(run_dir: str) -> Any:
-    """An exclusive lock on the run directory for this process's life: run.lock, holding the pid. A
-    second process on the run (a --resume while it runs, two --resume of one checkpoint) is refused
-    in one line. The kernel drops the lock when the process ends, however it ends. None on Windows
-    (no fcntl), where nothing guards a run directory."""
+    """An exclusive lock on the run directory for this process's life (run.lock, holding the pid): a
+    second process on the run is refused in one line; the kernel drops it however the process ends.
+    None on Windows (no fcntl), where nothing guards a run directory."""
     try:
         import fcntl
     except ImportError:
         return None
-    path = os.path.join(run_dir, "run.lock")
     try:
-        lock = open(path, "a+")
+        lock = open(os.path.join(run_dir, "run.lock"), "a+")
     except OSError as error:
         fail(f"cannot write into the run directory {run_dir!r}: {error.strerror}")
     try:
@@ -1239,14 +1197,31 @@ def lock_run_dir(run_dir: str) -> Any:
             return None
         fail(f"{run_dir!r} is being run by another process (pid {holder}, which holds its run.lock): wait for it to "
              f"end, or stop it (Ctrl-C or SIGTERM checkpoint it) and then resume")
-    try:  # the pid is for the message above; a full disk costs only that
+    with contextlib.suppress(OSError):  # the pid is for the message above; a full disk costs only that
         lock.seek(0)
         lock.truncate()
         lock.write(f"{os.getpid()}\n")
         lock.flush()
-    except OSError:
-        pass
     return lock
+
+
+def remove_stale_temporaries(run_dir: str) -> None:
+    """Remove the temporaries (NAME.tmpPID, up to a checkpoint's size each) that a process killed while
+    writing left; those of another live process are kept: it may be writing."""
+    for name in os.listdir(run_dir):
+        match = re.search(r"\.tmp(\d+)$", name)  # write_atomically's NAME.tmpPID
+        if not match:
+            continue
+        try:
+            if int(match.group(1)) != os.getpid():  # this process writes nothing while it cleans up
+                os.kill(int(match.group(1)), 0)
+                continue  # alive: it may be writing
+        except PermissionError:
+            continue  # alive, another user's
+        except (ProcessLookupError, OverflowError):
+            pass
+        with contextlib.suppress(OSError):
+            os.remove(os.path.join(run_dir, name))
 
 
 def check_buffer_fits(capacity: int, obs_dims: list[int], action_dims: list[int]) -> None:
@@ -1258,57 +1233,9 @@ def check_buffer_fits(capacity: int, obs_dims: list[int], action_dims: list[int]
     except (ValueError, OSError, AttributeError):  # not a POSIX system: numpy's own error, then
         return
     if capacity * row_bytes > memory:
-        fits = int(memory * 0.8) // row_bytes
         fail(f"--buffer-size {capacity} needs {capacity * row_bytes / 2**30:.1f} GiB ({row_bytes} bytes per transition), "
-             f"more than this machine's {memory / 2**30:.1f} GiB of memory; --buffer-size {fits} fits in 80% of it")
-
-
-def remove_stale_temporaries(run_dir: str) -> None:
-    """Remove the temporary files that a process killed while writing left in the run directory
-    (up to a checkpoint's size each); those of another live process are kept: it may be writing."""
-    for name in os.listdir(run_dir):
-        match = TEMPORARY_NAME.search(name)
-        if not match:
-            continue
-        pid = int(match.group(1))
-        if pid != os.getpid():  # this process writes nothing while it cleans up
-            try:
-                os.kill(pid, 0)
-                continue  # alive: it may be writing
-            except PermissionError:
-                continue  # alive, another user's
-            except (ProcessLookupError, OverflowError):
-                pass
-        with contextlib.suppress(OSError):
-            os.remove(os.path.join(run_dir, name))
-
-
-EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
-
-
-def exp_name_problem(name: str) -> Optional[str]:
-    """What keeps --exp-name from naming one folder inside --output-dir (None: nothing)."""
-    try:
-        size = len(name.encode("utf-8"))
-    except UnicodeEncodeError:
-        return f"is not valid UTF-8 ({name!r})"
-    shown = repr(name if len(name) <= 60 else name[:60] + "...")
-    if not 1 <= size <= EXP_NAME_MAX_BYTES:
-        return f"must be 1 to {EXP_NAME_MAX_BYTES} bytes long, got {size}: {shown}"
-    if "/" in name or "\\" in name or os.sep in name:
-        return f"must not contain a path separator, got {shown}"
-    if ".." in name:
-        return f"must not contain '..', got {shown}"
-    if not name.isprintable():
-        return f"must be printable, got {shown}"
-    return None
-
-
-def write_json(path: str, data: dict[str, Any]) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2)
-    atomic_write_bytes(path, write)
+             f"more than this machine's {memory / 2**30:.1f} GiB of memory; --buffer-size "
+             f"{int(memory * 0.8) // row_bytes} fits in 80% of it")
 
 
 def load_checkpoint(path: str) -> dict[str, Any]:
@@ -1337,52 +1264,47 @@ def load_checkpoint(path: str) -> dict[str, Any]:
     return checkpoint
 
 
-def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
-    """The run's configuration and its checkpoint (--resume, --evaluate), checked before anything is
-    written: a resumed run keeps its checkpoint's flags, except RESUME_OVERRIDABLE ones."""
-    try:
-        checkpoint = None
-        if args.resume and not args.evaluate:  # with both, validate_args says that they exclude each other
-            checkpoint = load_checkpoint(args.resume)
-            args = resumed_args(args, checkpoint, flags_on_command_line(sys.argv[1:]))
-        validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
-        if args.evaluate:
-            checkpoint = load_checkpoint(args.evaluate)
-            # the architecture is the checkpoint's, and so is the reward unless --reward is typed
-            args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
-            if "reward" not in flags_on_command_line(sys.argv[1:]):
-                args.reward = checkpoint["args"]["reward"]
-    except ConfigError as error:
-        fail(str(error))
-    return args, checkpoint
-
-
 def flags_on_command_line(argv: list[str]) -> set[str]:
     """The Args fields that argv names, as tyro reads them: --flag-name or --flag_name, with the
     value after it or after `=`, and --no-flag for a switch."""
     names = {field.name for field in fields(Args)}
     switches = {field.name for field in fields(Args) if field.type is bool}
     named = set()
-    for token in argv:
-        if token == "--":
-            break
-        if not token.startswith("--"):
-            continue
-        name = token[2:].split("=", 1)[0].replace("-", "_")
-        if name not in names and name.startswith("no_") and name[3:] in switches:
-            name = name[3:]
+    for token in argv[:argv.index("--")] if "--" in argv else argv:
+        name = token[2:].split("=", 1)[0].replace("-", "_") if token.startswith("--") else ""
+        name = name[3:] if name not in names and name.startswith("no_") and name[3:] in switches else name
         if name in names:
             named.add(name)
     return named
 
 
+def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
+    """The run's configuration and its checkpoint (--resume, --evaluate), checked before anything is
+    written. A resumed run's is its checkpoint's, with the RESUME_OVERRIDABLE flags that were typed:
+    what was typed decides, not whether it equals the default, and any other typed flag must equal the
+    checkpoint's effective value (a count left at None is mpe2's default), else the error names both."""
+    typed = flags_on_command_line(sys.argv[1:])
+    try:
+        checkpoint = None
+        if args.resume and not args.evaluate:  # with both, validate_args says that they exclude each other
+            checkpoint = load_checkpoint(args.resume)
+            if checkpoint["algorithm"] != ALGORITHM:
+                raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; "
+                                  f"resume it with {checkpoint['algorithm']}.py")
+            args = resumed_args(args, checkpoint, typed)
+        validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
+        if args.evaluate:
+            checkpoint = load_checkpoint(args.evaluate)
+            # the architecture is the checkpoint's, and so is the reward unless --reward is typed
+            args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
+            if "reward" not in typed:
+                args.reward = checkpoint["args"]["reward"]
+    except ConfigError as error:
+        fail(str(error))
+    return args, checkpoint
+
+
 def resumed_args(args: Args, checkpoint: dict[str, Any], typed: set[str]) -> Args:
-    """A resumed run's configuration: its checkpoint's, with the RESUME_OVERRIDABLE flags that were
-    typed. What was typed decides, not whether it equals the default: any other typed flag must
-    equal the checkpoint's effective value (a count left at None is mpe2's default), else a
-    ConfigError names both values."""
-    if checkpoint["algorithm"] != ALGORITHM:
-        raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; resume it with {checkpoint['algorithm']}.py")
     saved = checkpoint["args"]
     default_counts = mpe_utils.default_counts(saved["env"])
 
@@ -1404,8 +1326,7 @@ def resumed_args(args: Args, checkpoint: dict[str, Any], typed: set[str]) -> Arg
             raise ConfigError(f"{mpe_utils.flag_name(field)} does not apply to the checkpoint's --env {saved['env']}")
         raise ConfigError(f"{mpe_utils.flag_name(field)} {shown(ours)} differs from the checkpoint's {shown(theirs)}; "
                           f"a resumed run keeps its configuration")
-    overrides = {field: getattr(args, field) for field in typed & RESUME_OVERRIDABLE}
-    resumed = Args(**{**saved, **overrides, "resume": args.resume})
+    resumed = Args(**{**saved, **{field: getattr(args, field) for field in typed & RESUME_OVERRIDABLE}, "resume": args.resume})
     if resumed.total_episodes <= checkpoint["episode"]:
         raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; pass --total-episodes "
                           f"above that to continue (or --evaluate it to rerun its evaluation)")
@@ -1430,18 +1351,28 @@ def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dic
         fail(f"the checkpoint's {bad} has non-finite parameters: it can neither act nor train; use an earlier checkpoint")
 
 
-def evaluation_env(args: Args) -> tuple[Any, Optional[list[np.ndarray]]]:
-    """The env of a noise-free evaluation (rendering under --capture-video, task metrics where the
-    scenario has them), and the list its frames go into (None without --capture-video)."""
-    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles,
-                             render_mode="rgb_array" if args.capture_video else None,
+def evaluate_agents(args: Args, actors: list[Actor], specs: list[mpe_utils.AgentSpec],
+                    id_features: Optional[list[np.ndarray]], seed: int) -> tuple[dict[str, Any], Optional[list[np.ndarray]]]:
+    """The noise-free evaluation of --evaluate and of a run's end, in an env with the task metrics that
+    renders under --capture-video; and the frames of its first episode (None without --capture-video)."""
+    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, render_mode="rgb_array" if args.capture_video else None,
                              benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
-    return env, ([] if args.capture_video else None)
+    frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
+    return evaluate(env, actors, specs, args.eval_episodes, seed, args.env, args.max_cycles, frames, args.reward,
+                    id_features), frames
+
+
+def write_gif(frames: list[np.ndarray], path: str) -> None:
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        mpe_utils.write_gif(frames, path)
+    except OSError as error:
+        raise WriteError(f"cannot write {path!r}: {error.strerror or error}") from None
 
 
 def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
-    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it. A
-    signal ends it at once, with nothing written (see the top of the file)."""
+    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it, written
+    last. A signal ends it at once, with nothing written (see the top of the file)."""
     specs = mpe_utils.agent_specs(mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend))
     guard(mpe_utils.check_env_config, checkpoint["env_config"],
           mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs), args.evaluate)
@@ -1450,12 +1381,10 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
                            [spec.action_parts for spec in specs], args.hidden_dim, args.learning_rate,
                            torch.device("cpu")).networks()
     load_networks(networks, None, checkpoint)
-    eval_env, frames = evaluation_env(args)
     print(f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} "
           f"episodes", flush=True)
     try:
-        result = evaluate(eval_env, networks["actor"], specs, args.eval_episodes, args.seed, args.env, args.max_cycles,
-                          frames, args.reward, id_features)
+        result, frames = evaluate_agents(args, networks["actor"], specs, id_features, args.seed)
     except NonFiniteError as error:
         fail(f"{error} in the evaluation of {args.evaluate!r}: its parameters are too large to act with; "
              f"use an earlier checkpoint")
@@ -1467,138 +1396,176 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     for key, value in result["task_metrics"].items():
         print(f"  {key}: {value:.3f}")
     try:
+        if frames:
+            write_gif(frames, os.path.join(run_dir, "videos", "evaluation.gif"))
+            print(f"  episode 0 written to {os.path.join(run_dir, 'videos', 'evaluation.gif')}")
         write_json(os.path.join(run_dir, "evaluation.json"),
                    {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result})
-        if frames:
-            os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
-            gif = os.path.join(run_dir, "videos", "evaluation.gif")
-            mpe_utils.write_gif(frames, gif)
-            print(f"  episode 0 written to {gif}")
     except WriteError as error:
         fail(str(error), 1)
-    except OSError as error:
-        fail(f"cannot write into {run_dir!r}: {error.strerror or error}", 1)
 
 
-@dataclass
-class RunState:
-    """What a run counts; a checkpoint keeps it beside the networks."""
-    global_step: int = 0
-    episode: int = 0
-    policy_evolutions: int = 0
-    wall_seconds: float = 0.0  # training time: first reset to last step, checkpoint writes excluded
-    policy_evolution_seconds: float = 0.0
-    episode_returns: list[np.ndarray] = dataclass_field(default_factory=list)
-    episode_end_steps: list[int] = dataclass_field(default_factory=list)
-    episode_elapsed: list[float] = dataclass_field(default_factory=list)  # wall_seconds at each episode's end
-    log_step: int = 0  # the step of the last losses' log (Progress)
-    return_log_step: int = 0  # the step and episode of the last returns' log
-    return_log_episode: int = 0
-    last_update: dict[int, int] = dataclass_field(default_factory=dict)  # agent: the policy evolution of its last update
-
-    def to_checkpoint(self, n_agents: int) -> dict[str, Any]:
-        return {"global_step": self.global_step, "episode": self.episode, "wall_seconds": self.wall_seconds,
-                "policy_evolution_seconds": self.policy_evolution_seconds, "policy_evolutions": self.policy_evolutions,
-                "episode_returns": torch.tensor(np.array(self.episode_returns).reshape(-1, n_agents)),
-                "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
-                "log_steps": [self.log_step, self.return_log_step, self.return_log_episode],
-                "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64),
-                "last_update": self.last_update}
-
-    @classmethod
-    def from_checkpoint(cls, checkpoint: dict[str, Any]) -> "RunState":
-        return cls(global_step=checkpoint["global_step"], episode=checkpoint["episode"],
-                   policy_evolutions=checkpoint["policy_evolutions"], wall_seconds=checkpoint["wall_seconds"],
-                   policy_evolution_seconds=checkpoint["policy_evolution_seconds"],
-                   episode_returns=list(checkpoint["episode_returns"].numpy()),
-                   episode_end_steps=checkpoint["episode_end_steps"].tolist(),
-                   episode_elapsed=checkpoint["episode_elapsed"].tolist(),
-                   # checkpoints before the log steps were kept: the resumed run logs from its step
-                   **dict(zip(("log_step", "return_log_step", "return_log_episode"), checkpoint.get(
-                       "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]]))),
-                   last_update=checkpoint.get("last_update", {}))
-
-
-@dataclass
 class Run:
-    """A run's directory, its configuration, what it trains and what it has counted: what the
-    bookkeeping functions read and write."""
-    args: Args
-    run_dir: str
-    run_name: str
-    env: Any
-    env_config: dict[str, Any]
-    names: list[str]
-    classes: dict[str, list[int]]
-    networks: dict[str, list[nn.Module]]
-    optimizers: dict[str, list[torch.optim.Optimizer]]
-    buffer: ReplayBuffer
-    rngs: dict[str, np.random.Generator]
-    state: RunState
-    schedule: ShareSchedule  # [Alg1 L12]'s state, saved with the run's
-    writer: Any = None
-    segment_start: float = 0.0  # when the current stretch of training time began
-    lock: Any = None  # run.lock, held while this process runs the directory (lock_run_dir)
+    """A run: its directory (made only once the input is valid; or the resumed run's, with everything its
+    checkpoint holds restored), configuration, networks and counters (which its checkpoint keeps), and
+    what it writes: checkpoints, returns.csv, summary.json, progress lines and TensorBoard logs."""
+    COUNTERS = ("global_step", "episode", "wall_seconds", "policy_evolution_seconds", "policy_evolutions")
 
-    def clock(self) -> float:
-        """Training seconds so far, the stretch since segment_start included."""
-        return self.state.wall_seconds + time.perf_counter() - self.segment_start
+    def __init__(self, args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any],
+                 names: list[str], classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
+                 optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
+                 rngs: dict[str, np.random.Generator], schedule: ShareSchedule):
+        self.args, self.env, self.env_config, self.names, self.classes = args, env, env_config, names, classes
+        self.networks, self.optimizers, self.buffer, self.rngs = networks, optimizers, buffer, rngs
+        self.schedule = schedule  # [Alg1 L12]'s state, saved with the run's
+        self.global_step = self.episode = self.policy_evolutions = 0
+        self.wall_seconds = 0.0  # training time: first reset to last step, checkpoint writes excluded
+        self.policy_evolution_seconds = 0.0
+        self.episode_returns: list[np.ndarray] = []
+        self.episode_end_steps: list[int] = []
+        self.episode_elapsed: list[float] = []  # wall_seconds at each episode's end
+        # the steps of the last logs of losses and of returns (and that episode) are the run's, in its
+        # checkpoint, so that a resumed run logs at the steps of an uninterrupted one
+        self.log_step = self.return_log_step = self.return_log_episode = 0
+        self.last_update: dict[int, int] = {}  # agent: the policy evolution of its last update
+        self.log_error: Optional[WriteError] = None
+        if checkpoint is not None:
+            self.run_dir, self.run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
+            self.lock = lock_run_dir(self.run_dir)  # before anything in it is touched
+            remove_stale_temporaries(self.run_dir)  # of a process killed while writing
+            load_networks(networks, optimizers, checkpoint)
+            for key in self.COUNTERS:
+                setattr(self, key, checkpoint[key])
+            self.episode_returns = list(checkpoint["episode_returns"].numpy())
+            self.episode_end_steps = checkpoint["episode_end_steps"].tolist()
+            self.episode_elapsed = checkpoint["episode_elapsed"].tolist()
+            # checkpoints before the log steps were kept: the resumed run logs from its step
+            self.log_step, self.return_log_step, self.return_log_episode = checkpoint.get(
+                "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]])
+            self.last_update = checkpoint.get("last_update", {})
+            schedule.load_state_dict(checkpoint)
+            for name, rng in rngs.items():
+                rng.bit_generator.state = checkpoint["rng"][name]
+            torch.set_rng_state(checkpoint["rng"]["torch"])
+            if args.cuda and checkpoint["rng"]["torch_cuda"]:
+                torch.cuda.set_rng_state_all(checkpoint["rng"]["torch_cuda"])
+            if "buffer" in checkpoint:
+                guard(buffer.load_state_dict, checkpoint["buffer"])
+        else:
+            self.run_name = f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}"
+            self.run_dir = os.path.join(args.output_dir, self.run_name)
+            try:
+                os.makedirs(self.run_dir)
+            except OSError as error:
+                fail(f"cannot create the run directory {self.run_dir!r}: {error.strerror}")
+            self.lock = lock_run_dir(self.run_dir)
+        try:
+            self.open_log()
+        except BaseException:
+            if checkpoint is None:  # nothing half-made: a run that cannot start leaves no directory
+                shutil.rmtree(self.run_dir, ignore_errors=True)
+            raise
+        # the training clock, and the progress lines' and SPS's, which count from this process's start
+        self.segment_start = self.print_start = self.last_log_time = time.perf_counter()
+        self.print_episode, self.sps_step = self.episode, self.global_step
+
+    def open_log(self) -> None:
+        """The TensorBoard writer (and wandb's, with --track), its first events written at once: a folder
+        that cannot take them (a path over the system's length limit, a full disk) is a one-line error
+        at start-up, not a traceback later."""
+        from torch.utils.tensorboard import SummaryWriter  # imported late: it is slow to import
+
+        args = self.args
+        if not os.access(self.run_dir, os.W_OK):
+            fail(f"the run directory {self.run_dir!r} is not writable")
+        if args.track:
+            import wandb
+
+            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                       config=vars(args), name=self.run_name, id=self.run_name, resume="allow", save_code=True)
+        previous_hook = threading.excepthook
+
+        def hook(hook_args: Any) -> None:  # TensorBoard's writer thread prints a failed write as a traceback; log() says it in a line
+            if not (isinstance(hook_args.exc_value, OSError) and type(hook_args.thread).__name__ == "_AsyncWriterThread"):
+                previous_hook(hook_args)
+        threading.excepthook = hook
+        try:  # purge_step drops the events a killed run logged after its last checkpoint
+            self.writer = SummaryWriter(self.run_dir, purge_step=self.global_step if args.resume else None)
+        except OSError as error:
+            fail(f"cannot write the TensorBoard log in {self.run_dir!r}: {error.strerror or error}")
+        if not args.resume:
+            self.log("add_text", "hyperparameters",
+                     "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+        self.log("flush")
+        if self.log_error:
+            fail(str(self.log_error))
+
+    def log(self, method: str, *arguments: Any) -> None:
+        """The writer's add_scalar, add_text, flush or close until a write fails (a full disk): then the error is
+        kept (log_error), with no exception in the training loop, which stops the run after the episode with
+        its checkpoint, rather than train on for hours towards a checkpoint that the same disk would refuse."""
+        if self.log_error is None:
+            try:
+                getattr(self.writer, method)(*arguments)
+            except OSError as error:
+                self.log_error = WriteError(f"cannot write the TensorBoard log in {self.run_dir!r}: {error.strerror or error}")
+
+    def scalar(self, tag: str, value: float) -> None:
+        self.log("add_scalar", tag, value, self.global_step)
 
     def stop_clock(self) -> None:
-        self.state.wall_seconds = self.clock()
-        self.segment_start = time.perf_counter()
+        """The training time so far into wall_seconds; the clock goes on from now."""
+        now = time.perf_counter()
+        self.wall_seconds += now - self.segment_start
+        self.segment_start = now
 
-    def save(self) -> str:
-        path = os.path.join(self.run_dir, "checkpoint.pt")
-        args = self.args
+    def checkpoint(self) -> str:
+        """checkpoint.pt, with the SHA-256 of its contents (load_checkpoint checks it); writing it is not training time."""
+        self.stop_clock()
+        args, path = self.args, os.path.join(self.run_dir, "checkpoint.pt")
         checkpoint = {
             "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": self.env_config,
             "run_name": self.run_name, "agent_names": self.names, "agent_classes": self.classes,
             **{kind: [net.state_dict() for net in nets] for kind, nets in self.networks.items()},
             **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in self.optimizers.items()},
-            **self.state.to_checkpoint(len(self.names)), **self.schedule.state_dict(),
+            **{key: getattr(self, key) for key in self.COUNTERS},
+            "episode_returns": torch.tensor(np.array(self.episode_returns).reshape(-1, len(self.names))),
+            "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
+            "log_steps": [self.log_step, self.return_log_step, self.return_log_episode],
+            "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64),
+            "last_update": self.last_update, **self.schedule.state_dict(),
             "rng": {**{name: rng.bit_generator.state for name, rng in self.rngs.items()},
                     "torch": torch.get_rng_state(), "env": self.env.unwrapped.np_random.bit_generator.state,
                     "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
         }
         if args.checkpoint_buffer:
             checkpoint["buffer"] = self.buffer.state_dict()
-        checkpoint["sha256"] = payload_digest(checkpoint)  # load_checkpoint refuses a file that does not match
-        atomic_write_bytes(path, lambda tmp: save_torch(checkpoint, tmp))
-        return path
-
-    def checkpoint(self) -> str:
-        """A checkpoint during training; writing it is not training time."""
-        self.stop_clock()
-        path = self.save()
+        checkpoint["sha256"] = payload_digest(checkpoint)
+        write_atomically(path, lambda f: torch.save(checkpoint, f))
         self.segment_start = time.perf_counter()
         return path
 
     def write_returns_csv(self) -> None:
         """Every episode's return per agent, for plots and sweeps (TensorBoard keeps means), with the
-        training seconds at its end (wall_seconds' clock), for curves against time."""
-        state = self.state
-
-        def write(tmp: str) -> None:
-            with open(tmp, "w") as f:
-                f.write(",".join(["episode", "env_step", "elapsed_seconds", *self.names]) + "\n")
-                for number, (end_step, elapsed, returns) in enumerate(
-                        zip(state.episode_end_steps, state.episode_elapsed, state.episode_returns), start=1):
-                    f.write(f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n")
-        atomic_write_bytes(os.path.join(self.run_dir, "returns.csv"), write)
+        training seconds at its end, for curves against time."""
+        lines = [",".join(["episode", "env_step", "elapsed_seconds", *self.names]) + "\n"] + [
+            f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n"
+            for number, (end_step, elapsed, returns) in enumerate(
+                zip(self.episode_end_steps, self.episode_elapsed, self.episode_returns), start=1)]
+        write_atomically(os.path.join(self.run_dir, "returns.csv"), lambda f: f.write("".join(lines).encode()))
 
     def summary(self, status: str) -> dict[str, Any]:
-        args, state, names, n_agents = self.args, self.state, self.names, len(self.names)
-        returns = np.array(state.episode_returns[-1000:]).reshape(-1, n_agents)
+        args, names, n_agents = self.args, self.names, len(self.names)
+        returns = np.array(self.episode_returns[-1000:]).reshape(-1, n_agents)
         final = returns.mean(axis=0) if len(returns) else np.full(n_agents, np.nan)
         return {
             "algorithm": ALGORITHM, "status": status, "run_name": self.run_name, "args": asdict(args),
             "env_config": self.env_config, "agent_classes": self.classes,
-            "episodes": state.episode, "env_steps": state.global_step, "wall_seconds": state.wall_seconds,
-            "seconds_per_1000_episodes": state.wall_seconds / max(state.episode, 1) * 1000,
-            "policy_evolution_seconds": state.policy_evolution_seconds,
+            "episodes": self.episode, "env_steps": self.global_step, "wall_seconds": self.wall_seconds,
+            "seconds_per_1000_episodes": self.wall_seconds / max(self.episode, 1) * 1000,
+            "policy_evolution_seconds": self.policy_evolution_seconds,
             "sharing_seconds": self.schedule.seconds,  # part of policy_evolution_seconds
-            "policy_evolutions": state.policy_evolutions, "shares": self.schedule.shares,
+            "policy_evolutions": self.policy_evolutions, "shares": self.schedule.shares,
             "sharing": {"ps_classes": self.schedule.sharing, "share_every": args.share_every, "alpha": args.alpha,
                         "share_nets": list(args.share_nets), "share_schedule": args.share_schedule,
                         "share_every_end": args.share_every_end,
@@ -1606,7 +1573,7 @@ class Run:
                         "share_step": "environment steps (I3)", "critic_slots": args.critic_slots,
                         "share_optimizer_state": args.share_optimizer_state,
                         "schedule_episodes": self.schedule.episodes,
-                        "final_share_interval": self.schedule.interval(state.episode)},
+                        "final_share_interval": self.schedule.interval(self.episode)},
             "final_return_episodes": len(returns),
             "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
@@ -1616,11 +1583,10 @@ class Run:
         }
 
     def fail(self, error: Exception) -> NoReturn:
-        """A non-finite value (exit status 2) or a write that failed (1): the run stops with one line,
-        the last good checkpoint is kept, and returns.csv and a `failed` summary are written where
-        they still can be."""
+        """A non-finite value (exit status 2) or a write that failed (1): the run stops with one line, the
+        last good checkpoint is kept, and returns.csv and a `failed` summary are written where they still can be."""
         self.stop_clock()
-        self.writer.close()
+        self.log("close")
         unwritten = []
         for name, write in (("returns.csv", self.write_returns_csv),
                             ("summary.json", lambda: write_json(os.path.join(self.run_dir, "summary.json"),
@@ -1633,125 +1599,100 @@ class Run:
              + (f"; {' and '.join(unwritten)} could not be written either" if unwritten else ""),
              1 if isinstance(error, WriteError) else 2)
 
+    def log_due(self) -> bool:
+        return self.global_step - self.log_step >= self.args.log_every
 
-def open_run(args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any], names: list[str],
-             classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
-             optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
-             rngs: dict[str, np.random.Generator], schedule: ShareSchedule) -> Run:
-    """The run directory (made only now: the input is valid), or the resumed run's with everything
-    its checkpoint holds restored; and its TensorBoard writer."""
-    lock = None
-    if args.resume:
-        run_dir, run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
-        lock = lock_run_dir(run_dir)  # before anything in it is touched
-        remove_stale_temporaries(run_dir)  # of a process killed while writing
-        load_networks(networks, optimizers, checkpoint)
-        state = RunState.from_checkpoint(checkpoint)
-        schedule.load_state_dict(checkpoint)
-        for name, rng in rngs.items():
-            rng.bit_generator.state = checkpoint["rng"][name]
-        torch.set_rng_state(checkpoint["rng"]["torch"])
-        if args.cuda and checkpoint["rng"]["torch_cuda"]:
-            torch.cuda.set_rng_state_all(checkpoint["rng"]["torch_cuda"])
-        if "buffer" in checkpoint:
-            guard(buffer.load_state_dict, checkpoint["buffer"])
-    else:
-        run_name = f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        run_dir = os.path.join(args.output_dir, run_name)
-        try:
-            os.makedirs(run_dir)
-        except OSError as error:
-            fail(f"cannot create the run directory {run_dir!r}: {error.strerror}")
-        lock = lock_run_dir(run_dir)
-        state = RunState()
-    try:
-        if not os.access(run_dir, os.W_OK):
-            fail(f"the run directory {run_dir!r} is not writable")
-        writer = open_writer(args, run_dir, run_name, state)
-    except BaseException:
-        if not args.resume:  # nothing half-made: a run that cannot start leaves no directory
-            shutil.rmtree(run_dir, ignore_errors=True)
-        raise
-    return Run(args, run_dir, run_name, env, env_config, names, classes, networks, optimizers, buffer, rngs, state,
-               schedule, writer, lock=lock)
+    def distances(self, sharing_classes: list[str]) -> dict[str, dict[str, float]]:
+        """Per sharing class of two or more agents, the mean pairwise parameter distance of its actors
+        and critics (a diagnostic: not part of the method, nor of its time)."""
+        networks, classes = self.networks, self.classes
+        return {c: {kind: mean_pairwise_distance([networks[kind][k] for k in classes[c]]) for kind in ("actor", "critic")}
+                for c in sharing_classes if len(classes[c]) > 1}
 
+    def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
+        """Before a policy evolution that falls on a log step: every agent's actor and critic
+        parameters and Adam first moments (a diagnostic: outside the method, and outside its time)."""
+        if not self.log_due():
+            return None
+        return {kind: [([p.detach().clone() for p in network.parameters()],
+                        [optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
+                         for p in network.parameters()])
+                       for network, optimizer in zip(self.networks[kind], self.optimizers[kind])]
+                for kind in ("actor", "critic")}
 
-def open_writer(args: Args, run_dir: str, run_name: str, state: "RunState") -> "LogWriter":
-    """The run's TensorBoard writer (and wandb's, with --track), its first events written at once: a
-    folder that cannot take them (a path over the system's length limit, a full disk) is a one-line
-    error at start-up, not a traceback later."""
-    from torch.utils.tensorboard import SummaryWriter  # imported late: it is slow to import
+    def log_losses(self, losses: dict[int, tuple[float, float, float]], interval: int,
+                   distances_before: dict[str, dict[str, float]],
+                   before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None) -> None:
+        """Every --log-every environment steps: the losses per agent, SPS, and given the snapshot `before`
+        the evolution, per class the mean over its updated agents of each network's step size and of the
+        cosine between its Adam first moment before the step and the gradient applied, and their
+        staleness (policy evolutions since each one's optimizer last stepped); the sharing schedule and
+        the parameter distances around this policy evolution."""
+        if not self.log_due():
+            return
+        for class_name, indices in self.classes.items() if before is not None else []:
+            updated = [i for i in indices if i in losses]
+            if not updated:
+                continue
+            for kind in ("actor", "critic"):
+                values = np.array([step_and_moment_cosine(self.networks[kind][i], *before[kind][i]) for i in updated])
+                self.scalar(f"optimizer/param_step/{kind}/{class_name}", values[:, 0].mean())
+                if not np.isnan(values[:, 1]).any():
+                    self.scalar(f"optimizer/moment_cosine/{kind}/{class_name}", values[:, 1].mean())
+            self.scalar(f"sharing/staleness/{class_name}", np.mean([self.policy_evolutions - self.last_update.get(i, 0)
+                                                                    for i in updated]))
+        for i, (qf_loss, pg_loss, q_mean) in losses.items():
+            self.scalar(f"losses/qf_loss/{self.names[i]}", qf_loss)
+            self.scalar(f"losses/actor_loss/{self.names[i]}", pg_loss)
+            self.scalar(f"losses/qf_values/{self.names[i]}", q_mean)
+        for class_name, after in self.distances(list(distances_before)).items():
+            for kind in ("actor", "critic"):
+                self.scalar(f"sharing/param_distance_before/{kind}/{class_name}", distances_before[class_name][kind])
+                self.scalar(f"sharing/param_distance_after/{kind}/{class_name}", after[kind])
+        for class_name in self.schedule.sharing:
+            self.scalar(f"sharing/interval/{class_name}", interval)
+        for class_name, count in self.schedule.shares.items():
+            self.scalar(f"sharing/shares/{class_name}", count)
+        self.scalar("charts/policy_evolution_seconds", self.policy_evolution_seconds)
+        self.scalar("charts/sharing_seconds", self.schedule.seconds)
+        now = time.perf_counter()
+        self.scalar("charts/SPS", (self.global_step - self.sps_step) / (now - self.last_log_time))
+        self.log_step, self.sps_step, self.last_log_time = self.global_step, self.global_step, now
 
-    if args.track:
-        import wandb
-
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, id=run_name, resume="allow", save_code=True)
-    quiet_log_thread_errors()
-    try:
-        # purge_step drops events a killed run logged after its last checkpoint
-        writer = LogWriter(SummaryWriter(run_dir, purge_step=state.global_step if args.resume else None), run_dir)
-    except OSError as error:
-        fail(f"cannot write the TensorBoard log in {run_dir!r}: {error.strerror or error}")
-    if not args.resume:
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-    writer.flush()
-    if writer.error:
-        fail(str(writer.error))
-    return writer
-
-
-class LogWriter:
-    """The run's TensorBoard writer, whose writes may fail (a full disk, a folder made read-only).
-    The first error is kept (`error`) and logging stops there, with no exception in the training
-    loop; the loop then stops the run after the episode, which writes its checkpoint, summary.json
-    (`failed`, with the error) and one `error:` line. A log never costs the run, and no run trains
-    on for hours without logs towards a checkpoint that the same full disk would refuse."""
-
-    def __init__(self, writer: Any, log_dir: str):
-        self.writer, self.log_dir = writer, log_dir
-        self.error: Optional[WriteError] = None
-
-    def __getattr__(self, method: str) -> Callable[..., None]:
-        """add_scalar, add_text, flush, close: SummaryWriter's, until the first failed write."""
-        def call(*arguments: Any) -> None:
-            if self.error is None:
-                try:
-                    getattr(self.writer, method)(*arguments)
-                except OSError as error:
-                    self.error = WriteError(f"cannot write the TensorBoard log in {self.log_dir!r}: {error.strerror or error}")
-        return call
-
-
-def quiet_log_thread_errors() -> None:
-    """TensorBoard writes in a thread, which prints a failed write as a traceback before the main
-    thread gets the error: LogWriter reports it, in one line."""
-    default_hook = threading.excepthook
-    if getattr(default_hook, "quiet_log_errors", False):
-        return
-
-    def hook(hook_args: Any) -> None:
-        if not (isinstance(hook_args.exc_value, OSError) and type(hook_args.thread).__name__ == "_AsyncWriterThread"):
-            default_hook(hook_args)
-
-    hook.quiet_log_errors = True  # type: ignore[attr-defined]
-    threading.excepthook = hook
-
-
-class Interrupted(SystemExit):
-    """Raised by a stop signal where stopping at once loses nothing (the final evaluation, once the
-    run's files are written); uncaught, it ends the process quietly with status 128 + signal."""
-
-    def __init__(self, signum: int):
-        super().__init__(128 + signum)
-        self.signum = signum
+    def end_episode(self, episode_return: np.ndarray) -> None:
+        """The episode's return into the run's lists, the mean returns to TensorBoard every
+        --log-every steps, a progress line every --print-every episodes."""
+        args = self.args
+        self.stop_clock()
+        self.episode += 1
+        self.episode_returns.append(episode_return)
+        self.episode_end_steps.append(self.global_step)
+        self.episode_elapsed.append(self.wall_seconds)
+        if self.global_step - self.return_log_step >= args.log_every:
+            # the mean over the episodes that ended since the last log (an add_scalar per episode would cost time)
+            recent = np.array(self.episode_returns[-(self.episode - self.return_log_episode):])
+            self.scalar("charts/episodic_return", recent.sum(axis=1).mean())
+            for i, name in enumerate(self.names):
+                self.scalar(f"charts/episodic_return/{name}", recent[:, i].mean())
+            for class_name, indices in self.classes.items():
+                self.scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean())
+            self.return_log_step, self.return_log_episode = self.global_step, self.episode
+        if self.episode % args.print_every == 0 or self.episode == args.total_episodes:
+            now = time.perf_counter()
+            per_1000 = (now - self.print_start) / max(self.episode - self.print_episode, 1) * 1000
+            left = int(per_1000 * (args.total_episodes - self.episode) / 1000)
+            recent = np.array(self.episode_returns[-args.print_every:])
+            per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in self.classes.items())
+            left_text = f"{left // 3600}h{left % 3600 // 60:02d}m" if left >= 3600 else f"{left // 60}m{left % 60:02d}s"
+            print(f"episode {self.episode}/{args.total_episodes}  step {self.global_step}  return/agent: {per_class}  "
+                  f"{per_1000:.1f} s/1000 ep  left {left_text}", flush=True)
+            self.print_start, self.print_episode = now, self.episode
 
 
 class StopRequest:
-    """Ctrl-C, SIGTERM and SIGHUP (a closed terminal) alike: the run finishes the current episode,
-    then checkpoints, writes its summary and exits with the shell's status, 128 + the signal's
-    number. With `at_once` (the final evaluation) a signal raises Interrupted instead. A second
-    signal kills at once."""
+    """Ctrl-C, SIGTERM and SIGHUP (a closed terminal) alike: the run finishes the current episode, then
+    checkpoints, writes its summary and exits with the shell's status, 128 + the signal's number. With
+    `at_once` (the final evaluation) a signal raises that SystemExit instead. A second signal kills at once."""
 
     def __init__(self) -> None:
         self.signals: list[int] = []
@@ -1761,31 +1702,27 @@ class StopRequest:
 
     def request(self, signum: int, frame: Any) -> None:
         if signum == getattr(signal, "SIGHUP", None) and not isinstance(sys.stdout, QuietStream):
-            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)  # the terminal may be gone
+            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
         if self.signals:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
         self.signals.append(signum)
         if self.at_once:
-            raise Interrupted(signum)
+            raise SystemExit(128 + signum)
         print(f"\n{signal.Signals(signum).name}: stopping after this episode (again to kill at once)", flush=True)
-
-    def exit_status(self) -> int:
-        return 128 + self.signals[0] if self.signals else 0
 
 
 class QuietStream:
-    """sys.stdout or sys.stderr after SIGHUP: the terminal may be gone, so that a print fails (EIO,
-    EPIPE); the print is dropped, and the run still writes its checkpoint and summary."""
+    """sys.stdout or sys.stderr after SIGHUP: the terminal may be gone, so a print that fails (EIO, EPIPE)
+    is dropped, and the run still writes its checkpoint and summary."""
 
     def __init__(self, stream: Any):
         self.stream = stream
 
     def write(self, text: str) -> int:
-        try:
+        with contextlib.suppress(OSError):
             return self.stream.write(text)
-        except OSError:
-            return len(text)
+        return len(text)
 
     def flush(self) -> None:
         with contextlib.suppress(OSError):
@@ -1795,135 +1732,20 @@ class QuietStream:
         return getattr(self.stream, name)
 
 
-class Progress:
-    """The terminal's progress lines and the TensorBoard scalars, at their own intervals."""
-
-    def __init__(self, run: Run):
-        self.run = run
-        run.segment_start = time.perf_counter()
-        self.print_start, self.print_episode = run.segment_start, run.state.episode
-        # the steps of the last logs are the run's (RunState, in its checkpoint), so that a resumed run
-        # logs at the steps of an uninterrupted one; SPS counts from this process's start
-        self.sps_step, self.last_log_time = run.state.global_step, run.segment_start
-
-    def log_due(self) -> bool:
-        return self.run.state.global_step - self.run.state.log_step >= self.run.args.log_every
-
-    def distances(self, sharing_classes: list[str]) -> dict[str, dict[str, float]]:
-        """Per sharing class of two or more agents, the mean pairwise parameter distance of its actors
-        and critics (a diagnostic: not part of the method, nor of its time)."""
-        networks, classes = self.run.networks, self.run.classes
-        return {c: {kind: mean_pairwise_distance([networks[kind][k] for k in classes[c]]) for kind in ("actor", "critic")}
-                for c in sharing_classes if len(classes[c]) > 1}
-
-    def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
-        """Before a policy evolution that falls on a log step: every agent's actor and critic
-        parameters and Adam first moments (a diagnostic: outside the method, and outside its time)."""
-        if not self.log_due():
-            return None
-        networks, optimizers = self.run.networks, self.run.optimizers
-        return {kind: [([p.detach().clone() for p in network.parameters()],
-                        [optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
-                         for p in network.parameters()])
-                       for network, optimizer in zip(networks[kind], optimizers[kind])]
-                for kind in ("actor", "critic")}
-
-    def log_optimizer(self, updated: list[int], before: dict[str, list[tuple[list[torch.Tensor], list[Any]]]],
-                      staleness: Optional[dict[int, int]] = None) -> None:
-        """Per class, the mean over its updated agents of each network's step size and of the cosine
-        between its Adam first moment before the step and the gradient applied
-        (optimizer/param_step/{kind}/{class}, optimizer/moment_cosine/{kind}/{class})"""
-        run = self.run
-        writer, step = run.writer, run.state.global_step
-        for class_name, indices in run.classes.items():
-            agents = [i for i in indices if i in updated]
-            if not agents:
-                continue
-            for kind in ("actor", "critic"):
-                values = np.array([step_and_moment_cosine(run.networks[kind][i], *before[kind][i]) for i in agents])
-                writer.add_scalar(f"optimizer/param_step/{kind}/{class_name}", values[:, 0].mean(), step)
-                if not np.isnan(values[:, 1]).any():
-                    writer.add_scalar(f"optimizer/moment_cosine/{kind}/{class_name}", values[:, 1].mean(), step)
-            if staleness is not None:
-                writer.add_scalar(f"sharing/staleness/{class_name}", np.mean([staleness[i] for i in agents]), step)
-
-    def log_losses(self, losses: dict[int, tuple[float, float, float]], interval: int,
-                   distances_before: dict[str, dict[str, float]],
-                   before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None) -> None:
-        """Losses per agent, the sharing schedule, the parameter distances around this policy
-        evolution, the optimizer diagnostics (given the snapshot `before` it; with the updated
-        agents' staleness: policy evolutions since each one's optimizer last stepped), and SPS, every
-        --log-every environment steps."""
-        if not self.log_due():
-            return
-        run = self.run
-        writer, step, names, state = run.writer, run.state.global_step, run.names, run.state
-        if before is not None:
-            self.log_optimizer(list(losses), before, {i: state.policy_evolutions - state.last_update.get(i, 0)
-                                                      for i in losses})
-        for i, (qf_loss, pg_loss, q_mean) in losses.items():
-            writer.add_scalar(f"losses/qf_loss/{names[i]}", qf_loss, step)
-            writer.add_scalar(f"losses/actor_loss/{names[i]}", pg_loss, step)
-            writer.add_scalar(f"losses/qf_values/{names[i]}", q_mean, step)
-        for class_name, after in self.distances(list(distances_before)).items():
-            for kind in ("actor", "critic"):
-                writer.add_scalar(f"sharing/param_distance_before/{kind}/{class_name}", distances_before[class_name][kind], step)
-                writer.add_scalar(f"sharing/param_distance_after/{kind}/{class_name}", after[kind], step)
-        for class_name in run.schedule.sharing:
-            writer.add_scalar(f"sharing/interval/{class_name}", interval, step)
-        for class_name, count in run.schedule.shares.items():
-            writer.add_scalar(f"sharing/shares/{class_name}", count, step)
-        writer.add_scalar("charts/policy_evolution_seconds", state.policy_evolution_seconds, step)
-        writer.add_scalar("charts/sharing_seconds", run.schedule.seconds, step)
-        now = time.perf_counter()
-        writer.add_scalar("charts/SPS", (step - self.sps_step) / (now - self.last_log_time), step)
-        self.run.state.log_step, self.sps_step, self.last_log_time = step, step, now
-
-    def end_episode(self, episode_return: np.ndarray) -> None:
-        """The episode's return into the run's lists, the mean returns to TensorBoard every
-        --log-every steps, a progress line every --print-every episodes."""
-        run, state, args = self.run, self.run.state, self.run.args
-        state.episode += 1
-        state.episode_returns.append(episode_return)
-        state.episode_end_steps.append(state.global_step)
-        state.episode_elapsed.append(run.clock())
-        if state.global_step - state.return_log_step >= args.log_every:
-            # the mean over the episodes that ended since the last log (an add_scalar per episode would cost time)
-            recent = np.array(state.episode_returns[-(state.episode - state.return_log_episode):])
-            run.writer.add_scalar("charts/episodic_return", recent.sum(axis=1).mean(), state.global_step)
-            for i, name in enumerate(run.names):
-                run.writer.add_scalar(f"charts/episodic_return/{name}", recent[:, i].mean(), state.global_step)
-            for class_name, indices in run.classes.items():
-                run.writer.add_scalar(f"charts/episodic_return_class/{class_name}", recent[:, indices].mean(),
-                                      state.global_step)
-            state.return_log_step, state.return_log_episode = state.global_step, state.episode
-        if state.episode % args.print_every == 0 or state.episode == args.total_episodes:
-            now = time.perf_counter()
-            per_1000 = (now - self.print_start) / max(state.episode - self.print_episode, 1) * 1000
-            recent = np.array(state.episode_returns[-args.print_every:])
-            per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in run.classes.items())
-            print(f"episode {state.episode}/{args.total_episodes}  step {state.global_step}  return/agent: {per_class}  "
-                  f"{per_1000:.1f} s/1000 ep  left {format_duration(per_1000 * (args.total_episodes - state.episode) / 1000)}",
-                  flush=True)
-            self.print_start, self.print_episode = now, state.episode
-
-
 def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
-    """The end of a run, in the order that keeps the most of it if it is stopped part way: the
-    checkpoint (interrupted, failed, --save-model, --checkpoint-every), returns.csv and summary.json,
-    and only then the noise-free evaluation of a finished run (--save-model, --capture-video), which
-    a signal ends at once, into summary.json. The exit status: 0 finished; 128 + the signal's number
-    after a signal; 1, with one `error:` line, after a write error."""
+    """The end of a run, in the order that keeps the most of it if it is stopped part way: the checkpoint
+    (interrupted, failed, --save-model, --checkpoint-every), returns.csv and summary.json, and only then the
+    noise-free evaluation of a finished run (--save-model, --capture-video), into summary.json. The exit
+    status: 0 finished; 128 + the signal's number after a signal; 1, with one `error:` line, after a write error."""
     run.stop_clock()
-    args, state = run.args, run.state
-    log_error = run.writer.error  # the loop stopped on it: the run failed, with its checkpoint written now
-    status = "failed" if log_error else "finished" if state.episode >= args.total_episodes else "interrupted"
+    args, log_error = run.args, run.log_error  # the loop stopped on log_error: the run failed, with its checkpoint written now
+    status = "failed" if log_error else "finished" if run.episode >= args.total_episodes else "interrupted"
     summary_path, path = os.path.join(run.run_dir, "summary.json"), None
     try:
         # a finished run rewrites a checkpoint it has (an interruption's, say), so that none is older than its summary
         if (status != "finished" or args.save_model or args.checkpoint_every
                 or os.path.exists(os.path.join(run.run_dir, "checkpoint.pt"))):
-            path = run.save()
+            path = run.checkpoint()
             print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
                   flush=True)
         result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}
@@ -1931,70 +1753,53 @@ def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id
         write_json(summary_path, result)  # before the evaluation: a signal or a kill during it keeps both
         if status == "finished" and (args.save_model or args.capture_video):
             result["evaluation"] = final_evaluation(run, stop, specs, id_features)
-        run.writer.close()
-        if run.writer.error and not log_error:  # the evaluation's scalars, the last events
-            result["error"] = str(run.writer.error)
-        if "evaluation" in result or run.writer.error and not log_error:
+        run.log("close")
+        if run.log_error and not log_error:  # the evaluation's scalars, the last events
+            result["error"] = str(run.log_error)
+        if "evaluation" in result or run.log_error and not log_error:
             write_json(summary_path, result)
     except (NonFiniteError, WriteError) as error:  # a full disk; an evaluation that cannot act
         run.fail(error)
-    print(f"{status}: {state.episode} episodes, {state.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
+    print(f"{status}: {run.episode} episodes, {run.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
           f"s/1000 episodes; final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
           + f"; summary in {summary_path}", flush=True)
     run.env.close()
     if log_error:
-        fail(f"{log_error}; the run stopped after episode {state.episode}; continue with --resume {path}", 1)
-    if run.writer.error:
-        fail(f"{run.writer.error}; the run finished and its other files are written", 1)
+        fail(f"{log_error}; the run stopped after episode {run.episode}; continue with --resume {path}", 1)
+    if run.log_error:
+        fail(f"{run.log_error}; the run finished and its other files are written", 1)
     if stop.signals:
-        sys.exit(stop.exit_status())
-
-
-EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
+        sys.exit(128 + stop.signals[0])
 
 
 def final_evaluation(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec],
                      id_features: Optional[list[np.ndarray]]) -> dict[str, Any]:
-    """--save-model, --capture-video: the trained agents without exploration noise, once the run's
-    files are written. A signal ends it at once; then the result says so, with the command that
-    reruns it from the checkpoint (--evaluate with the same seed and episodes: evaluation.json)."""
+    """The trained agents without exploration noise, once the run's files are written. A signal ends it at
+    once; then the result says so, with the command that reruns it from the checkpoint into evaluation.json."""
     args = run.args
-    rerun = evaluate_command(run) if args.save_model or args.checkpoint_every else None
-    eval_env, frames = evaluation_env(args)
+    counts = [word for field, value in counts_of(args).items() if value is not None
+              for word in (mpe_utils.flag_name(field), str(value))]
+    rerun = shlex.join(["python", f"{ALGORITHM}.py", "--evaluate", os.path.join(run.run_dir, "checkpoint.pt"),
+                        "--env", args.env, *counts, "--max-cycles", str(args.max_cycles), "--reward", args.reward,
+                        "--seed", str(args.seed + EVALUATION_SEED_OFFSET), "--eval-episodes", str(args.eval_episodes)]
+                       + ["--capture-video"] * args.capture_video) if args.save_model or args.checkpoint_every else None
     print(f"evaluating over {args.eval_episodes} episodes without exploration noise (Ctrl-C ends it)", flush=True)
     try:
         stop.at_once = True
         if stop.signals:  # one came while the run ended: the evaluation does not start
-            raise Interrupted(stop.signals[0])
-        evaluation = evaluate(eval_env, run.networks["actor"], specs, args.eval_episodes, args.seed + EVALUATION_SEED_OFFSET,
-                              args.env, args.max_cycles, frames, args.reward, id_features)
-    except Interrupted as interruption:
-        name = signal.Signals(interruption.signum).name
+            raise SystemExit(128 + stop.signals[0])
+        evaluation, frames = evaluate_agents(args, run.networks["actor"], specs, id_features, args.seed + EVALUATION_SEED_OFFSET)
+    except SystemExit:  # the signal's (StopRequest.at_once)
+        name = signal.Signals(stop.signals[0]).name
         print(f"{name}: the evaluation stopped" + (f"; rerun it with: {rerun}" if rerun else ""), flush=True)
         return {"status": f"interrupted by {name}", "rerun": rerun}
     finally:
         stop.at_once = False
     for class_name, value in evaluation["return_per_class"].items():
-        run.writer.add_scalar(f"eval/episodic_return_class/{class_name}", value, run.state.global_step)
+        run.scalar(f"eval/episodic_return_class/{class_name}", value)
     if frames:
-        gif = os.path.join(run.run_dir, "videos", f"episode_{run.state.episode}.gif")
-        try:
-            os.makedirs(os.path.dirname(gif), exist_ok=True)
-            mpe_utils.write_gif(frames, gif)
-        except OSError as error:
-            raise WriteError(f"cannot write {gif!r}: {error.strerror or error}") from None
+        write_gif(frames, os.path.join(run.run_dir, "videos", f"episode_{run.episode}.gif"))
     return evaluation
-
-
-def evaluate_command(run: Run) -> str:
-    """The command that reruns a run's final evaluation from its checkpoint, into evaluation.json."""
-    args = run.args
-    counts = [word for field, value in counts_of(args).items() if value is not None
-              for word in (mpe_utils.flag_name(field), str(value))]
-    return shlex.join(["python", f"{ALGORITHM}.py", "--evaluate", os.path.join(run.run_dir, "checkpoint.pt"),
-                       "--env", args.env, *counts, "--max-cycles", str(args.max_cycles), "--reward", args.reward,
-                       "--seed", str(args.seed + EVALUATION_SEED_OFFSET), "--eval-episodes", str(args.eval_episodes)]
-                      + (["--capture-video"] if args.capture_video else []))
 
 
 def main(args: Args) -> None:
