@@ -1206,10 +1206,10 @@ def lock_run_dir(run_dir: str) -> Any:
 
 
 def remove_stale_temporaries(run_dir: str) -> None:
-    """Remove the temporaries (NAME.tmpPID, up to a checkpoint's size each) that a process killed while
-    writing left; those of another live process are kept: it may be writing."""
+    """Remove the temporaries (write_atomically's NAME.tmpPID, up to a checkpoint's size each) that a process
+    killed while writing left; those of another live process are kept: it may be writing."""
     for name in os.listdir(run_dir):
-        match = re.search(r"\.tmp(\d+)$", name)  # write_atomically's NAME.tmpPID
+        match = re.search(r"\.tmp(\d+)$", name)
         if not match:
             continue
         try:
@@ -1371,8 +1371,8 @@ def write_gif(frames: list[np.ndarray], path: str) -> None:
 
 
 def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
-    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it, written
-    last. A signal ends it at once, with nothing written (see the top of the file)."""
+    """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it. A
+    signal ends it at once, with nothing written (see the top of the file)."""
     specs = mpe_utils.agent_specs(mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend))
     guard(mpe_utils.check_env_config, checkpoint["env_config"],
           mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs), args.evaluate)
@@ -1396,11 +1396,11 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     for key, value in result["task_metrics"].items():
         print(f"  {key}: {value:.3f}")
     try:
+        write_json(os.path.join(run_dir, "evaluation.json"),
+                   {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result})
         if frames:
             write_gif(frames, os.path.join(run_dir, "videos", "evaluation.gif"))
             print(f"  episode 0 written to {os.path.join(run_dir, 'videos', 'evaluation.gif')}")
-        write_json(os.path.join(run_dir, "evaluation.json"),
-                   {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result})
     except WriteError as error:
         fail(str(error), 1)
 
@@ -1414,7 +1414,7 @@ class Run:
     def __init__(self, args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any],
                  names: list[str], classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
                  optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
-                 rngs: dict[str, np.random.Generator], schedule: ShareSchedule):
+                 rngs: dict[str, np.random.Generator], schedule: ShareSchedule) -> None:
         self.args, self.env, self.env_config, self.names, self.classes = args, env, env_config, names, classes
         self.networks, self.optimizers, self.buffer, self.rngs = networks, optimizers, buffer, rngs
         self.schedule = schedule  # [Alg1 L12]'s state, saved with the run's
@@ -1488,7 +1488,9 @@ class Run:
         def hook(hook_args: Any) -> None:  # TensorBoard's writer thread prints a failed write as a traceback; log() says it in a line
             if not (isinstance(hook_args.exc_value, OSError) and type(hook_args.thread).__name__ == "_AsyncWriterThread"):
                 previous_hook(hook_args)
-        threading.excepthook = hook
+        hook.quiet = True  # type: ignore[attr-defined]
+        if not getattr(previous_hook, "quiet", False):  # one such hook, however many runs a process makes
+            threading.excepthook = hook
         try:  # purge_step drops the events a killed run logged after its last checkpoint
             self.writer = SummaryWriter(self.run_dir, purge_step=self.global_step if args.resume else None)
         except OSError as error:
@@ -1716,7 +1718,7 @@ class QuietStream:
     """sys.stdout or sys.stderr after SIGHUP: the terminal may be gone, so a print that fails (EIO, EPIPE)
     is dropped, and the run still writes its checkpoint and summary."""
 
-    def __init__(self, stream: Any):
+    def __init__(self, stream: Any) -> None:
         self.stream = stream
 
     def write(self, text: str) -> int:
