@@ -469,7 +469,8 @@ def reading_lines(rows: list[dict]) -> list[str]:
 MECHANISM_TAGS = (("optimizer/param_step/actor", "actor step (L2)"), ("optimizer/param_step/critic", "critic step (L2)"),
                   ("optimizer/moment_cosine/actor", "actor: cos(first moment, gradient)"),
                   ("optimizer/moment_cosine/critic", "critic: cos(first moment, gradient)"),
-                  ("sharing/staleness", "staleness (evolutions since the drawn agent's last step)"))
+                  ("sharing/staleness", "staleness (evolutions since the drawn agent's last step)"),
+                  ("losses/qf_loss", "critic loss (TD error squared, the class's updated agents)"))
 MECHANISM_EXPERIMENTS = (("mechanism_spread", "agent", "cooperative navigation N=3"),
                          ("mechanism_worldcomm", "agent", "chasing, the good agents"))
 
@@ -488,8 +489,12 @@ def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, 
     with gzip.open(scalars_path, "rt") as f:
         for row in csv.DictReader(f):
             run = runs.get(row["run_id"])
-            if run is not None and row["tag"] == f"{tags.get(row['tag'], '')}/{wanted[run['experiment']]}":
+            if run is None:
+                continue
+            if row["tag"] == f"{tags.get(row['tag'], '')}/{wanted[run['experiment']]}":
                 values[(row["run_id"], tags[row["tag"]])].append(float(row["value"]))
+            elif row["tag"].startswith(f"losses/qf_loss/{wanted[run['experiment']]}_"):  # the class's agents' critics
+                values[(row["run_id"], "losses/qf_loss")].append(float(row["value"]))
     lines = ["## Why the optimizer state matters: the optimizer diagnostics", "",
              "Each updated agent of the sharing class at every logged policy evolution: mean over the run's logged",
              "evolutions, then over seeds [lowest seed, highest seed]. Staleness is MADDPG-PS's only (MADDPG: 1).", ""]
