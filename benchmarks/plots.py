@@ -318,18 +318,16 @@ READINGS = (("paper's reading (receivers keep their Adam moments, critics as sen
 
 def reading_runs(condition: str) -> list[tuple[str, str, str, str, str]]:
     """(experiment, label, shown label, color, line style) of each curve of a condition: MADDPG,
-    then the three readings, for "spread_n{N}", "tag" and "worldcomm"."""
-    published = {"spread_n3": "fig4_spread", "tag": "fig4_tag", "worldcomm": "fig4_worldcomm"}.get(condition,
-                                                                                              f"fig67_{condition}")
+    then the three readings, for a key of stats.READING_CONDITIONS ("spread_n{N}", "tag",
+    "worldcomm"), whose pairing of runs the tables use too. The MADDPG curve is the remedy
+    experiments' own MADDPG runs."""
+    readings = next(readings for key, _, _, readings in stats.READING_CONDITIONS if key == condition)
     (paper, paper_color, paper_style), (optstate, opt_color, _), (both, both_color, _) = READINGS
-    if condition == "worldcomm":  # one experiment holds every reading
-        ours = [("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", optstate, opt_color, "-"),
-                ("remedy_worldcomm", "MADDPG-PS both", both, both_color, "-")]
-    else:
-        ours = [(f"remedy_{condition}", "MADDPG-PS", optstate, opt_color, "-"),
-                (f"remedy_both_{condition}", "MADDPG-PS", both, both_color, "-")]
-    return [(f"remedy_{condition}", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
-            (published, "MADDPG-PS", f"{paper} [published runs]", paper_color, paper_style), *ours]
+    shown = {"the paper's": (f"{paper} [published runs]", paper_color, paper_style),
+             "--share-optimizer-state": (optstate, opt_color, "-"), "both": (both, both_color, "-")}
+    maddpg_experiment = readings["--share-optimizer-state"][2]
+    return [(maddpg_experiment, "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
+            *[(readings[name][0], readings[name][1], *shown[name]) for name in stats.READING_NAMES]]
 
 
 def plot_reading_curves(panels: list[tuple[str, str, str]], out_name: str, title: str) -> None:

@@ -389,15 +389,16 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
 # published runs (fig4_*, fig67_*: each with its own MADDPG runs); the two remedies are the remedy
 # experiments' (their own MADDPG runs, both remedies against the same condition's remedy_* MADDPG).
 READING_NAMES = ("the paper's", "--share-optimizer-state", "both")
-READING_CONDITIONS = [  # (condition, class, {reading: (MADDPG-PS experiment, label, MADDPG experiment)})
-    *[(f"cooperative navigation N={n}", "agent",
+READING_CONDITIONS = [  # (key, condition, class, {reading: (MADDPG-PS experiment, label, MADDPG experiment)});
+    # plots.py draws the same pairing (reading_runs), by the key
+    *[(f"spread_n{n}", f"cooperative navigation N={n}", "agent",
        {"the paper's": ("fig4_spread" if n == 3 else f"fig67_spread_n{n}", "MADDPG-PS", "fig4_spread" if n == 3 else f"fig67_spread_n{n}"),
         "--share-optimizer-state": (f"remedy_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}"),
         "both": (f"remedy_both_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}")}) for n in (2, 3, 4, 5)],
-    ("predator-prey, the predators", "adversary",
+    ("tag", "predator-prey, the predators", "adversary",
      {"the paper's": ("fig4_tag", "MADDPG-PS", "fig4_tag"), "--share-optimizer-state": ("remedy_tag", "MADDPG-PS", "remedy_tag"),
       "both": ("remedy_both_tag", "MADDPG-PS", "remedy_tag")}),
-    ("chasing, the good agents", "agent",
+    ("worldcomm", "chasing, the good agents", "agent",
      {"the paper's": ("fig4_worldcomm", "MADDPG-PS", "fig4_worldcomm"),
       "--share-optimizer-state": ("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", "remedy_worldcomm"),
       "both": ("remedy_worldcomm", "MADDPG-PS both", "remedy_worldcomm")}),
@@ -408,7 +409,7 @@ def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both
     sides have at least two seeds."""
     out = {}
-    for condition, class_name, readings in READING_CONDITIONS:
+    for _, condition, class_name, readings in READING_CONDITIONS:
         for reading, (ps_experiment, ps_label, maddpg_experiment) in readings.items():
             ps = [float(r[f"final_return_{class_name}"]) for r in rows if r["experiment"] == ps_experiment and r["label"] == ps_label]
             maddpg = [float(r[f"final_return_{class_name}"]) for r in rows
@@ -421,7 +422,7 @@ def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
 def chosen_reading(differences: dict[tuple[str, str], dict]) -> tuple[str | None, dict[str, str]]:
     """The rule: each reading's verdict, and the default (None while a condition lacks a reading's
     runs, or when none qualifies)."""
-    conditions = [condition for condition, _, _ in READING_CONDITIONS]
+    conditions = [condition for _, condition, _, _ in READING_CONDITIONS]
     verdicts, means = {}, {}
     for reading in READING_NAMES:
         cells = [differences.get((condition, reading)) for condition in conditions]
@@ -446,7 +447,7 @@ def reading_lines(rows: list[dict]) -> list[str]:
              "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
              "seeds MADDPG-PS + MADDPG; bold: the interval lies wholly below zero. The rule: docs/results.md, \"How the default",
              "is chosen\".", "", "| condition | " + " | ".join(READING_NAMES) + " |", "| --- |" + " --- |" * len(READING_NAMES)]
-    for condition, _, _ in READING_CONDITIONS:
+    for _, condition, _, _ in READING_CONDITIONS:
         cells = []
         for reading in READING_NAMES:
             cell = differences.get((condition, reading))

@@ -241,7 +241,7 @@ def test_the_default_rule_picks_the_reading_below_maddpg_nowhere():
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
 
-    conditions = [condition for condition, _, _ in stats.READING_CONDITIONS]
+    conditions = [condition for _, condition, _, _ in stats.READING_CONDITIONS]
 
     def cell(diff, low, high):
         return {"diff": diff, "low": low, "high": high, "p": 0.5, "seeds": (5, 5)}
