@@ -448,13 +448,8 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     checkpoints and stops, no other starts, and the driver exits with 128 + the signal's number once
     they have; the same command continues them. A second signal kills the runs at once. Exit status
     1 when a run failed or another process holds one (a second sweep on the same folder)."""
-    collected = collected_ids() if args.skip_collected else set()
-    states = {run.run_id: status_or_failed(run, collected) for run in selected}
-    todo = [r for r in selected if states[r.run_id] not in ("finished", "collected")]
-    skipped = sum(state == "collected" for state in states.values())
-    print(f"{len(selected)} runs, {len(selected) - len(todo) - skipped} already finished, "
-          + (f"{skipped} already in {os.path.join(RESULTS_DIR, 'runs.csv')}, " if skipped else "")
-          + f"{len(todo)} to run, {args.jobs} at a time", flush=True)
+    todo, counts = plan(selected, collected_ids() if args.skip_collected else set())
+    print(f"{counts}, {args.jobs} at a time", flush=True)
     print(todo_estimate(todo), flush=True)
     signals: list[int] = []
 
@@ -512,6 +507,17 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
              if failed else ""), flush=True)
     if failed or elsewhere:
         sys.exit(1)
+
+
+def plan(selected: list[Run], collected: frozenset[str] | set[str]) -> tuple[list[Run], str]:
+    """The runs still to run (neither finished here nor, with --skip-collected, collected), and the
+    line that counts them: "N runs, F already finished, [C already in runs.csv, ]T to run"."""
+    states = {run.run_id: status_or_failed(run, collected) for run in selected}
+    todo = [r for r in selected if states[r.run_id] not in ("finished", "collected")]
+    skipped = sum(state == "collected" for state in states.values())
+    return todo, (f"{len(selected)} runs, {len(selected) - len(todo) - skipped} already finished, "
+                  + (f"{skipped} already in {os.path.join(RESULTS_DIR, 'runs.csv')}, " if skipped else "")
+                  + f"{len(todo)} to run")
 
 
 def status_or_failed(run: Run, collected: frozenset[str] | set[str] = frozenset()) -> str:

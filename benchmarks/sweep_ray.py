@@ -134,10 +134,9 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    collected = sweep.collected_ids() if args.skip_collected else set()
-    todo = [r for r in selected if sweep.status_or_failed(r, collected) not in ("finished", "collected")]
+    todo, counts = sweep.plan(selected, sweep.collected_ids() if args.skip_collected else set())
     if not todo:  # no cluster to start or join for nothing
-        say(f"{len(selected)} runs, {len(selected)} already finished, 0 to run")
+        say(counts)
         return
     try:
         if args.address is None:  # "local": a new Ray on this machine, even if one is running here
@@ -159,7 +158,7 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     cpus = int(ray.cluster_resources().get("CPU", 0))
     # with an address, --jobs caps the runs in flight (a shared cluster); else Ray fills every CPU
     window = args.jobs if args.address is not None and args.jobs else len(todo)
-    say(f"{len(selected)} runs, {len(selected) - len(todo)} already finished, {len(todo)} to run, on Ray: {cpus} CPUs "
+    say(f"{counts}, on Ray: {cpus} CPUs "
         f"on {len(nodes)} node{'s' if len(nodes) != 1 else ''}"
         + (f", {window} at a time" if window < len(todo) else ""))
     say(sweep.todo_estimate(todo))

@@ -232,6 +232,10 @@ def test_a_collected_run_counts_as_done_only_with_skip_collected(tmp_path):
         with open(os.path.join(runs[0].run_dir, "checkpoint.pt"), "wb"):
             pass
         assert sweep.status(runs[0], collected) == "resumable"  # a folder's own word comes first
+        # the line both backends print (sweep_ray's too): a collected run is not "already finished"
+        todo, counts = sweep.plan(runs, {runs[1].run_id})
+        assert todo == [runs[0]] and counts.startswith("2 runs, 0 already finished, 1 already in ")
+        assert counts.endswith("runs.csv, 1 to run")
     finally:
         sweep.SWEEP_DIR = old_dir
 
