@@ -244,29 +244,51 @@ def gap_series(rows: list[dict], experiment: str, label: str, scale: float) -> d
     return {seed: tuple(np.array(column) for column in zip(*sorted(p))) for seed, p in points.items()}
 
 
+def long_run_panels(axes, rows: list[dict], experiment: str, title: str) -> None:
+    """A 60000-episode experiment on two axes: MADDPG and MADDPG-PS, the shared reward per agent
+    as a 1000-episode running mean (mean over seeds, 95% t band), against episodes and against
+    training seconds."""
+    for label in ("MADDPG", "MADDPG-PS"):
+        series = gap_series(rows, experiment, label, 3.0)
+        episodes = next(iter(series.values()))[0]
+        smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731  (1000 episodes)
+        mean_band(axes[0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, COLORS[label])
+        # from the first time every seed has a 1000-episode mean to the last time every seed has one
+        grid = np.linspace(max(s[9] for _, _, s in series.values()), min(s[-1] for _, _, s in series.values()), 300)
+        mean_band(axes[1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, COLORS[label])
+    axes[0].set_xlabel("episode")
+    axes[1].set_xlabel("training seconds (this machine, two runs at a time)")
+    for ax in axes:
+        ax.set_ylabel("shared reward / 3, last-1000-episode mean")
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=8)
+
+
+def plot_default_60k(out_name: str = "spread60k_default.png") -> None:
+    """The default (both remedies) at the paper's budget and reward, beside its own MADDPG runs."""
+    rows = read_csv("curves.csv")
+    if not all(gap_series(rows, "remedy_spread60k_team", label, 3.0) for label in ("MADDPG", "MADDPG-PS")):
+        print(f"skip {out_name}: no remedy_spread60k_team curves in curves.csv")
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
+    long_run_panels(axes, rows, "remedy_spread60k_team",
+                    "navigation N=3, 60000 episodes, shared reward: MADDPG-PS's default (both remedies)")
+    fig.tight_layout()
+    out = os.path.join(RESULTS, out_name)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 def plot_gap() -> None:
     """Issue 13: the paper's budget and reward against episodes and against training seconds; the
     same number of updates per step; every condition's difference with its interval."""
     rows = read_csv("curves.csv")
     runs = read_csv("runs.csv")
-    long = {label: gap_series(rows, "gap_spread60k_team", label, 3.0) for label in ("MADDPG", "MADDPG-PS")}
-    if not all(long.values()):
+    if not all(gap_series(rows, "gap_spread60k_team", label, 3.0) for label in ("MADDPG", "MADDPG-PS")):
         print("skip gap.png: no gap_spread60k_team curves in curves.csv")
         return
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
-    for label, series in long.items():
-        episodes = next(iter(series.values()))[0]
-        smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731  (1000 episodes)
-        mean_band(axes[0, 0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, COLORS[label])
-        # from the first time every seed has a 1000-episode mean to the last time every seed has one
-        grid = np.linspace(max(s[9] for _, _, s in series.values()), min(s[-1] for _, _, s in series.values()), 300)
-        mean_band(axes[0, 1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, COLORS[label])
-    axes[0, 0].set_xlabel("episode")
-    axes[0, 1].set_xlabel("training seconds (this machine, two runs at a time)")
-    for ax in axes[0]:
-        ax.set_ylabel("shared reward / 3, last-1000-episode mean")
-        ax.set_title("navigation N=3, the original's shared reward", fontsize=10)
-        ax.legend(fontsize=8)
+    long_run_panels(axes[0], rows, "gap_spread60k_team", "navigation N=3, the original's shared reward")
     ax = axes[1, 0]
     for experiment, label, name, color, style in (("gap_spread_schedule", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
                                                   ("gap_spread_schedule", "MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"], "-"),
@@ -481,6 +503,7 @@ if __name__ == "__main__":
     plot_time_n()
     plot_ablation()
     plot_gap()
+    plot_default_60k()
     plot_mechanism()
     plot_mechanism("mechanism_worldcomm", "mechanism_worldcomm.png", "chasing, the good agents")
     plot_reading_curves([("spread_n3", "agent", "cooperative navigation, N=3"),
