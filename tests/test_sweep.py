@@ -271,3 +271,23 @@ def test_the_default_rule_picks_the_reading_below_maddpg_nowhere():
     # none qualifying: none
     differences[(conditions[0], "both")] = cell(-1.0, -2.0, -0.2)
     assert stats.chosen_reading(differences)[0] is None
+
+
+@pytest.mark.unit
+def test_every_reading_names_runs_the_matrix_defines_and_the_figures_draw_the_same_pairs():
+    """stats.READING_CONDITIONS pairs each reading with its runs; plots.reading_runs draws them. A
+    renamed experiment or label would drop a cell of the default's rule without an error."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import plots
+    import stats
+    import sweep
+
+    defined = {(name, run.label) for name, runs in sweep.experiments([1], 1.0).items() for run in runs}
+    for key, condition, class_name, readings in stats.READING_CONDITIONS:
+        assert set(readings) == set(stats.READING_NAMES), condition
+        for ps_experiment, ps_label, maddpg_experiment in readings.values():
+            assert (ps_experiment, ps_label) in defined and (maddpg_experiment, "MADDPG") in defined, condition
+        curves = plots.reading_runs(key)
+        assert [(experiment, label) for experiment, label, *_ in curves] == [
+            (readings["--share-optimizer-state"][2], "MADDPG"),
+            *[readings[name][:2] for name in stats.READING_NAMES]]
