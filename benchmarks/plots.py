@@ -271,8 +271,9 @@ def plot_default_60k(out_name: str = "spread60k_default.png") -> None:
         print(f"skip {out_name}: no remedy_spread60k_team curves in curves.csv")
         return
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
-    long_run_panels(axes, rows, "remedy_spread60k_team",
-                    "navigation N=3, 60000 episodes, shared reward: MADDPG-PS's default (both remedies)")
+    long_run_panels(axes, rows, "remedy_spread60k_team", "navigation N=3, the original's shared reward")
+    fig.suptitle("MADDPG-PS's default (both remedies) at the paper's 60000 episodes, beside its own MADDPG runs",
+                 fontsize=11)
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
