@@ -521,6 +521,47 @@ def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, 
     return lines
 
 
+LONG_RUNS = (("gap_spread60k_team", "MADDPG", "MADDPG (the paper's reading's reference)"),
+             ("gap_spread60k_team", "MADDPG-PS", "the paper's reading"),
+             ("gap_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: gap_spread60k_team)"),
+             ("remedy_spread60k_team", "MADDPG", "MADDPG (the default's reference)"),
+             ("remedy_spread60k_team", "MADDPG-PS", "both remedies (the default)"))
+
+
+def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz"),
+                          tail: float = 0.2) -> list[str]:
+    """The 60000-episode runs' critics: per run, the mean logged losses/qf_loss over its agents and
+    its last `tail` of training steps; then the mean over seeds [lowest seed, highest seed]. All of
+    them are N=3 with the shared reward, so the return per agent is the team's sum / 3."""
+    import gzip
+
+    wanted = {(experiment, label) for experiment, label, _ in LONG_RUNS}
+    runs = {r["run_id"]: r for r in rows if (r["experiment"], r["label"]) in wanted}
+    if not runs or not os.path.exists(scalars_path):
+        return []
+    points: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    with gzip.open(scalars_path, "rt") as f:
+        for row in csv.DictReader(f):
+            if row["run_id"] in runs and row["tag"].startswith("losses/qf_loss/"):
+                points[row["run_id"]].append((int(row["step"]), float(row["value"])))
+    lines = ["## The 60000-episode runs' critics", "",
+             f"losses/qf_loss over every agent's logged updates in the last {tail:.0%} of a run's steps, mean per run, "
+             "then over seeds [lowest seed, highest seed]. Each experiment's MADDPG-PS beside its own MADDPG.", "",
+             "| experiment | reading | seeds | critic loss | final return per agent |", "| --- | --- | --- | --- | --- |"]
+    for experiment, label, name in LONG_RUNS:
+        mine = [r for r in runs.values() if r["experiment"] == experiment and r["label"] == label and points.get(r["run_id"])]
+        if not mine:
+            continue
+        per_run = []
+        for r in mine:
+            last_step = max(step for step, _ in points[r["run_id"]])
+            per_run.append(statistics.mean(v for step, v in points[r["run_id"]] if step >= (1 - tail) * last_step))
+        final = statistics.mean(float(r["final_return_agent"]) / 3 for r in mine)
+        lines.append(f"| {experiment} | {name} | {len(per_run)} | {statistics.mean(per_run):.2f} [{min(per_run):.2f}, "
+                     f"{max(per_run):.2f}] | {final:.2f} |")
+    return lines + [""]
+
+
 def main() -> None:
     path = os.path.join(RESULTS, "runs.csv")
     if not os.path.exists(path):
@@ -594,7 +635,7 @@ def main() -> None:
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
                        UNPAIRED_REMEDY)
-    lines += reading_lines(rows) + mechanism_lines(rows)
+    lines += reading_lines(rows) + mechanism_lines(rows) + long_run_critic_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))

@@ -291,3 +291,26 @@ def test_every_reading_names_runs_the_matrix_defines_and_the_figures_draw_the_sa
         assert [(experiment, label) for experiment, label, *_ in curves] == [
             (readings["--share-optimizer-state"][2], "MADDPG"),
             *[readings[name][:2] for name in stats.READING_NAMES]]
+
+
+@pytest.mark.unit
+def test_long_run_critic_loss_by_hand(tmp_path):
+    """The last 20% of each run's steps, averaged over its agents' critics, then over seeds."""
+    import gzip
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    rows = [{"run_id": f"r{seed}", "experiment": "remedy_spread60k_team", "label": "MADDPG-PS", "seed": str(seed),
+             "final_return_agent": str(-150.0 + seed * 3)} for seed in (1, 2)]
+    path = tmp_path / "scalars.csv.gz"
+    with gzip.open(path, "wt") as f:
+        f.write("run_id,tag,step,value\n")
+        for step in range(0, 101, 10):  # steps 80, 90, 100 are the last 20%
+            f.write(f"r1,losses/qf_loss/agent_0,{step},{step}\nr1,losses/qf_loss/agent_1,{step},{step + 3}\n")
+            f.write(f"r2,losses/qf_loss/agent_0,{step},1.0\nr2,charts/SPS,{step},500\n")
+    lines = stats.long_run_critic_lines(rows, str(path))
+    # r1: mean of 80, 90, 100, 83, 93, 103 = 91.5; r2: 1.0; over seeds 46.25 [1.00, 91.50]; return
+    # (-147 - 144) / 2 / 3 = -48.50
+    row = next(line for line in lines if line.startswith("| remedy_spread60k_team | both remedies"))
+    assert row == "| remedy_spread60k_team | both remedies (the default) | 2 | 46.25 [1.00, 91.50] | -48.50 |"
