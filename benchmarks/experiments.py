@@ -134,6 +134,11 @@ EXPERIMENTS: list[dict] = [
                                                "six seeds",
      "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
      "seeds": "at least 6", "runs": both([*REMEDY, "--critic-slots", "aligned"])},
+    {"name": "remedy_spread60k_team_optstate", "about": "a follow-up, not one of the rule's readings: the optimizer "
+                                                        "state alone (critics as sent) at the paper's budget and shared "
+                                                        "reward; the reference: remedy_spread60k_team's MADDPG",
+     "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
+     "seeds": "at least 6", "runs": [ps(REMEDY)]},
     {"name": "mechanism_spread", "about": "why the optimizer state matters: the optimizer diagnostics every 5 "
                                           "policy evolutions (collect with --scalars)",
      "env": SPREAD3, "n_agents": 3, "episodes": 3000, "seeds": "first 3",

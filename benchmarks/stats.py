@@ -251,6 +251,9 @@ REMEDY_CONDITIONS = [
                           ("--critic-slots aligned", "--critic-slots aligned"), ("both", "both"))],
     Condition("shared reward, the paper's 60000 episodes, both (the default)", "remedy_spread60k_team",
               "remedy_spread60k_team", team=True, short="60000 ep, shared reward"),
+    Condition("shared reward, the paper's 60000 episodes, --share-optimizer-state (a follow-up)",
+              "remedy_spread60k_team_optstate", "remedy_spread60k_team", team=True, paired=False,
+              short="60000 ep, shared reward, optimizer state"),
 ]
 GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
                                  ("eval_mean_occupied_landmarks_per_step", "occupied")],
@@ -525,7 +528,8 @@ LONG_RUNS = (("gap_spread60k_team", "MADDPG", "MADDPG (the paper's reading's ref
              ("gap_spread60k_team", "MADDPG-PS", "the paper's reading"),
              ("gap_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: gap_spread60k_team)"),
              ("remedy_spread60k_team", "MADDPG", "MADDPG (the default's reference)"),
-             ("remedy_spread60k_team", "MADDPG-PS", "both remedies (the default)"))
+             ("remedy_spread60k_team", "MADDPG-PS", "both remedies (the default)"),
+             ("remedy_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: remedy_spread60k_team)"))
 
 
 def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz"),
