@@ -550,7 +550,7 @@ def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RES
                 points[row["run_id"]].append((int(row["step"]), float(row["value"])))
     lines = ["## The 60000-episode runs' critics", "",
              f"losses/qf_loss over every agent's logged updates in the last {tail:.0%} of a run's steps, mean per run, "
-             "then over seeds [lowest seed, highest seed]. Each experiment's MADDPG-PS beside its own MADDPG.", "",
+             "then over seeds [lowest seed, highest seed]. A MADDPG-PS row without its own MADDPG runs names its reference.", "",
              "| experiment | reading | seeds | critic loss | final return per agent |", "| --- | --- | --- | --- | --- |"]
     for experiment, label, name in LONG_RUNS:
         mine = [r for r in runs.values() if r["experiment"] == experiment and r["label"] == label and points.get(r["run_id"])]
