@@ -236,8 +236,8 @@ class Args:
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
     """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
-    critic_slots: Literal["sender", "aligned"] = "aligned"
-    """a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper)"""
+    critic_slots: Literal["sender", "aligned", "auto"] = "aligned"
+    """a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper), or per class by its reward (auto: sender where the class's agents all get the same reward, else aligned; I9)"""
     share_optimizer_state: bool = True
     """receivers' Adam moments are shared like their parameters (beyond the paper; I6); --no-share-optimizer-state: each keeps its own (the paper)"""
 
@@ -403,6 +403,18 @@ def aligned_critic_columns(n_inputs: int, obs_slices: list[slice], action_slices
         columns[offset + slices[sender].start:offset + slices[sender].stop] = theirs
         columns[offset + slices[receiver].start:offset + slices[receiver].stop] = mine
     return columns
+
+
+def class_critic_slots(critic_slots: str, env_id: str, reward: str, class_name: str) -> str:
+    """I9, --critic-slots auto: how class `class_name` sends a shared critic, "sender" or "aligned".
+    A critic sent as it is (I8 sender) is exact where every agent of the class receives the same
+    reward, since their critics then fit one function of the joint state and actions; where each
+    agent's reward has a term of its own, re-slotting (I8 aligned) is the closer approximation.
+    So auto decides from the scenario's reward definition (mpe_utils.class_rewards_shared), not
+    from results; "sender" and "aligned" apply to every class as they are."""
+    if critic_slots != "auto":
+        return critic_slots
+    return "sender" if mpe_utils.class_rewards_shared(env_id, class_name, reward) else "aligned"
 
 
 @dataclass
@@ -735,10 +747,9 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
     recorded in `schedule`. A class that does not share trains as in MADDPG: every agent updated, in
     order. Returns {agent: (critic loss, actor loss, mean Q)} for the updated agents."""
     interval = schedule.interval(episode)  # [Alg1 L12] I4
-    critic_columns = None  # I8: the columns a shared critic is sent with under --critic-slots aligned
-    if args.critic_slots == "aligned":
-        critic_columns = functools.partial(aligned_critic_columns, agents.obs_slices[-1].stop + agents.action_slices[-1].stop,
-                                           agents.obs_slices, agents.action_slices)
+    # I8: the columns a shared critic is sent with where the class's critics are aligned (I9: auto, per class)
+    aligned_columns = functools.partial(aligned_critic_columns, agents.obs_slices[-1].stop + agents.action_slices[-1].stop,
+                                        agents.obs_slices, agents.action_slices)
     losses = {}
     for class_name, indices in schedule.classes.items():  # [Alg1 L7]
         sharing = class_name in schedule.sharing
@@ -752,6 +763,8 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
             continue
         due, carried = schedule.due(class_name, global_step, interval)  # [Alg1 L12] I3
         if due:
+            aligned = class_critic_slots(args.critic_slots, args.env, args.reward, class_name) == "aligned"
+            critic_columns = aligned_columns if aligned else None
             share_start = time.perf_counter()
             networks, optimizers = agents.networks(), agents.optimizers() if args.share_optimizer_state else None
             for _ in range(due):
@@ -922,7 +935,10 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
     run = Run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, schedule)
     print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
           + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
-          + f"; sharing: {', '.join(sharing_classes) or 'no class'}; {args.total_episodes} episodes; run directory {run.run_dir}",
+          + f"; sharing: {', '.join(sharing_classes) or 'no class'}"
+          + "".join(f" ({c}: critics {class_critic_slots(args.critic_slots, args.env, args.reward, c)}, I9)"
+                    for c in sharing_classes if args.critic_slots == "auto")
+          + f"; {args.total_episodes} episodes; run directory {run.run_dir}",
           flush=True)
     class_layouts = class_layouts_of(specs, classes)
     acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
@@ -1576,6 +1592,8 @@ class Run:
                         "share_every_end": args.share_every_end,
                         "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
                         "share_step": "environment steps (I3)", "critic_slots": args.critic_slots,
+                        "critic_slots_per_class": {c: class_critic_slots(args.critic_slots, args.env, args.reward, c)
+                                                   for c in self.schedule.sharing},
                         "share_optimizer_state": args.share_optimizer_state,
                         "schedule_episodes": self.schedule.episodes,
                         "final_share_interval": self.schedule.interval(self.episode)},

@@ -329,6 +329,32 @@ def team_reward(env_id: str, env: Any, rewards: np.ndarray) -> float:
     raise ConfigError(f"--reward team does not apply to {env_id}")
 
 
+# --------------------------------------------------------------------------- whose rewards are shared
+# The classes (roles) of more than one agent whose agents all receive the same reward at every step
+# under mpe2's own reward (--reward env), read off each scenario's reward function; every other class
+# of more than one agent has a term of each agent's own (tests/test_mpe_utils.py steps every scenario
+# and checks both). Under --reward team every agent gets the same sum, so every class shares it.
+#   simple_adversary  agent: -(the good agents' nearest distance to the goal) + the adversaries' distances
+#   simple_tag        adversary: +10 for every predator-prey touch, whichever predator touched (no shaping)
+#   simple_formation, simple_line: one formation error for all
+# and, with a term of their own: simple_spread's agents (each its own collisions, local_ratio 0.5),
+# simple_reference's (half its own distance), simple_tag's prey (its own touches and bounds),
+# simple_world_comm's adversaries (own distance shaping) and good agents (own touches, bounds and
+# food), collect_treasure's collectors and deposits.
+SHARED_REWARD_CLASSES: dict[str, tuple[str, ...]] = {
+    "simple_adversary": ("agent",),
+    "simple_tag": ("adversary",),
+    "simple_formation": ("agent",),
+    "simple_line": ("agent",),
+}
+
+
+def class_rewards_shared(env_id: str, class_name: str, reward: str) -> bool:
+    """True when every agent of `class_name` receives the same reward at every step of `env_id`
+    under `reward` ("env": mpe2's own; "team": D6's shared sum): then all of them value one function."""
+    return reward == "team" or class_name in SHARED_REWARD_CLASSES.get(env_id, ())
+
+
 # --------------------------------------------------------------------------- task metrics
 def task_metrics_supported(env_id: str) -> bool:
     return env_id in ("simple_spread", "simple_tag", "simple_world_comm")

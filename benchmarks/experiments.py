@@ -134,11 +134,17 @@ EXPERIMENTS: list[dict] = [
                                                "six seeds",
      "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
      "seeds": "at least 6", "runs": both([*REMEDY, "--critic-slots", "aligned"])},
-    {"name": "remedy_spread60k_team_optstate", "about": "a follow-up, not one of the rule's readings: the optimizer "
-                                                        "state alone (critics as sent) at the paper's budget and shared "
-                                                        "reward; the reference: remedy_spread60k_team's MADDPG",
+    {"name": "remedy_spread60k_team_optstate", "about": "the optimizer state alone (critics as sent; also "
+                                                        "--critic-slots auto here, I9) at the paper's budget and shared "
+                                                        "reward, one of the second rule's runs; the reference: "
+                                                        "remedy_spread60k_team's MADDPG",
      "env": [*SPREAD3, "--reward", "team"], "n_agents": 3, "episodes": PAPER_EPISODES, "own_budget": True,
      "seeds": "at least 6", "runs": [ps(REMEDY)]},
+    {"name": "card60k", "about": "the card's command (simple_spread N=4, mpe2 reward, the paper's 60000 episodes) against "
+                                 "MADDPG, with the optimizer state alone beside it: the second rule's runs (docs/results.md)",
+     "env": spread(4), "n_agents": 4, "episodes": PAPER_EPISODES, "own_budget": True, "seeds": "at least 6",
+     "runs": [maddpg(), ps([*REMEDY, "--critic-slots", "aligned"]),
+              ps(REMEDY, "MADDPG-PS --share-optimizer-state")]},
     {"name": "mechanism_spread", "about": "why the optimizer state matters: the optimizer diagnostics every 5 "
                                           "policy evolutions (collect with --scalars)",
      "env": SPREAD3, "n_agents": 3, "episodes": 3000, "seeds": "first 3",

@@ -15,8 +15,12 @@ import csv
 import math
 import os
 import statistics
+import sys
 from collections import defaultdict
 from dataclasses import dataclass
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import mpe_utils  # noqa: E402  the scenarios' reward structure, for I9's cells of the second rule
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 PAPER_TIME_SAVING = {"fig4_spread": 13.5, "fig4_tag": 17.1, "fig4_worldcomm": 14.0,
@@ -467,6 +471,119 @@ def reading_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+# ---------------------------------------------------------------- the default at the paper's budget: the second rule
+# docs/results.md, "The second rule" (issue 30; committed before the first run of card60k and of
+# remedy_spread60k_team_optstate). Three readings of MADDPG-PS: today's default (both remedies),
+# --critic-slots auto with the optimizer state (I9: critics as sent where the class's agents all get
+# the same reward, re-slotted elsewhere), and the optimizer state alone (critics as sent). Eight
+# conditions: the six of the first rule at their reduced budgets, and two at the paper's 60000
+# episodes: its shared reward (N=3) and the card's command (N=4, mpe2's reward). I9 coincides with one
+# of the other two readings in every condition, so its cells are those runs: which ones,
+# mpe_utils.class_rewards_shared decides from the scenario's reward, as the script does.
+# A reading qualifies when no condition's 95% interval lies wholly below zero; of those, the larger
+# mean difference over the eight conditions wins. If none qualifies, the one below MADDPG in the
+# fewest conditions wins, then the larger mean difference. A tie goes to today's default. The
+# verdict is final once both 60000-episode conditions have SECOND_RULE_SEEDS seeds of every run.
+SECOND_RULE_READINGS = ("both", "--critic-slots auto", "--share-optimizer-state")
+SECOND_RULE_DEFAULT = "both"  # MADDPG-PS's default when the rule was written
+SECOND_RULE_SEEDS = 6
+SECOND_RULE_NEW = ("spread60k_team", "card60k")  # the conditions whose runs had not run when the rule was written
+# Under --reward team each agent's return is the team's sum (D6): per agent it is that sum over N, as
+# in docs/results.md, so that the eight conditions' differences are on one scale for the mean
+SECOND_RULE_PER_AGENT = {"spread60k_team": 3}
+SECOND_RULE_CONDITIONS = [  # (key, condition, class, (env, reward), {"both" and "--share-optimizer-state": runs})
+    *[(key, condition, class_name, {"spread_n2": ("simple_spread", "env"), "spread_n3": ("simple_spread", "env"),
+                                    "spread_n4": ("simple_spread", "env"), "spread_n5": ("simple_spread", "env"),
+                                    "tag": ("simple_tag", "env"), "worldcomm": ("simple_world_comm", "env")}[key],
+       {name: readings[name] for name in ("both", "--share-optimizer-state")})
+      for key, condition, class_name, readings in READING_CONDITIONS],
+    ("spread60k_team", "the paper's budget, shared reward, N=3", "agent", ("simple_spread", "team"),
+     {"both": ("remedy_spread60k_team", "MADDPG-PS", "remedy_spread60k_team"),
+      "--share-optimizer-state": ("remedy_spread60k_team_optstate", "MADDPG-PS", "remedy_spread60k_team")}),
+    ("card60k", "the card's command: the paper's budget, mpe2 reward, N=4", "agent", ("simple_spread", "env"),
+     {"both": ("card60k", "MADDPG-PS", "card60k"),
+      "--share-optimizer-state": ("card60k", "MADDPG-PS --share-optimizer-state", "card60k")}),
+]
+
+
+def second_rule_runs(class_name: str, env_reward: tuple[str, str], runs: dict[str, tuple[str, str, str]]) -> dict[str, tuple]:
+    """Each reading's (MADDPG-PS experiment, label, MADDPG experiment) in one condition: I9's are the
+    optimizer state alone's where the class's rewards are shared (critics as sent), else both's."""
+    shared = mpe_utils.class_rewards_shared(env_reward[0], class_name, env_reward[1])
+    return {**runs, "--critic-slots auto": runs["--share-optimizer-state" if shared else "both"]}
+
+
+def second_rule_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
+    """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both sides
+    have at least two seeds."""
+    out = {}
+    for key, condition, class_name, env_reward, runs in SECOND_RULE_CONDITIONS:
+        n = SECOND_RULE_PER_AGENT.get(key, 1)
+        for reading, (ps_experiment, ps_label, maddpg_experiment) in second_rule_runs(class_name, env_reward, runs).items():
+            ps = [float(r[f"final_return_{class_name}"]) / n for r in rows
+                  if r["experiment"] == ps_experiment and r["label"] == ps_label]
+            maddpg = [float(r[f"final_return_{class_name}"]) / n for r in rows
+                      if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"]
+            if len(ps) >= 2 and len(maddpg) >= 2:
+                out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
+    return out
+
+
+def second_rule(differences: dict[tuple[str, str], dict]) -> tuple[str | None, dict[str, str], bool]:
+    """The second rule: (the winner, or None while a cell is missing; each reading's verdict; whether the
+    60000-episode conditions have all their seeds, so that the verdict is final)."""
+    conditions = [condition for _, condition, _, _, _ in SECOND_RULE_CONDITIONS]
+    verdicts, below, means = {}, {}, {}
+    for reading in SECOND_RULE_READINGS:
+        cells = [differences.get((condition, reading)) for condition in conditions]
+        missing = [condition for condition, cell in zip(conditions, cells) if not cell]
+        below[reading] = [condition for condition, cell in zip(conditions, cells) if cell and cell["high"] < 0]
+        if missing:
+            verdicts[reading] = "not run on " + ", ".join(missing)
+            continue
+        means[reading] = statistics.mean(cell["diff"] for cell in cells)
+        verdicts[reading] = ((f"below MADDPG on {', '.join(below[reading])}; " if below[reading] else "qualifies; ")
+                             + f"mean difference {means[reading]:+.2f}")
+    new = [condition for key, condition, _, _, _ in SECOND_RULE_CONDITIONS if key in SECOND_RULE_NEW]
+    final = all(min(differences[(condition, reading)]["seeds"]) >= SECOND_RULE_SEEDS
+                for condition in new for reading in SECOND_RULE_READINGS if (condition, reading) in differences)
+    if len(means) < len(SECOND_RULE_READINGS):
+        return None, verdicts, False
+    fewest = min(len(below[reading]) for reading in SECOND_RULE_READINGS)
+    tied = [reading for reading in SECOND_RULE_READINGS if len(below[reading]) == fewest]
+    best = max(means[reading] for reading in tied)
+    winners = [reading for reading in tied if means[reading] == best]
+    return (SECOND_RULE_DEFAULT if SECOND_RULE_DEFAULT in winners else winners[0]), verdicts, final
+
+
+def second_rule_lines(rows: list[dict]) -> list[str]:
+    differences = second_rule_differences(rows)
+    if not differences:
+        return []
+    lines = ["## The default at the paper's budget, by the second rule", "",
+             "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
+             "seeds MADDPG-PS + MADDPG (the shared reward's team sum over its 3 agents); bold: the interval lies wholly below",
+             "zero. `--critic-slots auto` (I9) shares its cells with one of the other readings in every condition. The rule: docs/results.md, \"The second rule\".", "",
+             "| condition | I9 sends critics | " + " | ".join(SECOND_RULE_READINGS) + " |", "| --- | --- |" + " --- |" * len(SECOND_RULE_READINGS)]
+    for _, condition, class_name, (env_id, reward), _ in SECOND_RULE_CONDITIONS:
+        cells = []
+        for reading in SECOND_RULE_READINGS:
+            cell = differences.get((condition, reading))
+            if cell is None:
+                cells.append("not run")
+                continue
+            text = (f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
+                    f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})")
+            cells.append(f"**{text}**" if cell["high"] < 0 else text)
+        slots = "as sent" if mpe_utils.class_rewards_shared(env_id, class_name, reward) else "aligned"
+        lines.append(f"| {condition} | {slots} | " + " | ".join(cells) + " |")
+    winner, verdicts, final = second_rule(differences)
+    lines += [""] + [f"- {reading}: {verdict}" for reading, verdict in verdicts.items()]
+    state = "final" if final else f"provisional, until every 60000-episode run has {SECOND_RULE_SEEDS} seeds"
+    lines += ["", f"The second rule's default: {winner if winner else 'none yet'} ({state}).", ""]
+    return lines
+
+
 # ---------------------------------------------------------------- why the optimizer state matters
 # The optimizer diagnostics of the mechanism_* experiments (scalars.csv.gz, `sweep.py collect
 # --scalars`), of the sharing class's updated agents at each logged policy evolution.
@@ -639,7 +756,7 @@ def main() -> None:
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
                        UNPAIRED_REMEDY)
-    lines += reading_lines(rows) + mechanism_lines(rows) + long_run_critic_lines(rows)
+    lines += reading_lines(rows) + second_rule_lines(rows) + mechanism_lines(rows) + long_run_critic_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:
         f.write("\n".join(lines))

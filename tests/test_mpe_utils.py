@@ -205,3 +205,36 @@ def test_fast_backend_renders_the_same_frames():
     slow.step(dict(actions))
     fast.step(dict(actions))
     assert np.array_equal(slow.render(), fast.render())
+
+
+# The counts that give every class of more than one agent a second member (simple_tag's prey too)
+SHARED_REWARD_COUNTS = {"simple_tag": {"n_good": 2}, "simple_adversary": {"n_good": 3}}
+
+
+@pytest.mark.parametrize("env_id", [e for e in mpe_utils.SCENARIOS])
+def test_shared_reward_classes_match_what_the_env_pays(env_id):
+    """I9 decides from SHARED_REWARD_CLASSES: a class listed there must pay all its agents the same
+    reward at every step of random play, and every other class of two or more must not."""
+    env = mpe_utils.make_env(env_id, SHARED_REWARD_COUNTS.get(env_id, {}))
+    specs = mpe_utils.agent_specs(env)
+    classes = {c: idx for c, idx in mpe_utils.agent_classes(specs).items() if len(idx) > 1}
+    rng = np.random.default_rng(0)
+    differs = dict.fromkeys(classes, False)
+    for episode in range(10):
+        env.reset(seed=episode)
+        for _ in range(25):
+            actions = {a: rng.random(env.action_space(a).shape).astype(np.float32) for a in env.agents}
+            _, rewards, *_ = env.step(actions)
+            for c, idx in classes.items():
+                differs[c] |= len({float(rewards[specs[i].name]) for i in idx}) > 1
+    for c in classes:
+        assert mpe_utils.class_rewards_shared(env_id, c, "env") == (not differs[c]), (env_id, c, differs[c])
+
+
+def test_class_rewards_shared_per_condition_of_the_paper():
+    """The conditions the project runs, as I9 reads them (docs/implementation.md)."""
+    assert not mpe_utils.class_rewards_shared("simple_spread", "agent", "env")  # own collisions, local_ratio 0.5
+    assert mpe_utils.class_rewards_shared("simple_spread", "agent", "team")  # D6: one sum for all
+    assert mpe_utils.class_rewards_shared("simple_tag", "adversary", "env")  # +10 per touch, whoever touched
+    assert not mpe_utils.class_rewards_shared("simple_world_comm", "agent", "env")  # own touches, bounds, food
+    assert not mpe_utils.class_rewards_shared("simple_world_comm", "adversary", "env")  # own distance shaping

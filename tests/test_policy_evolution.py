@@ -117,3 +117,21 @@ def test_maddpg_ps_draws_one_agent_updates_it_and_shares_it(due):
             assert torch.allclose(after[kind][k], expected, atol=1e-6), (kind, k)
     # the other class is not shared: its two agents stay apart
     assert not torch.allclose(after["actor"][3], after["actor"][4])
+
+
+@pytest.mark.parametrize("reward, same_as", [("team", "sender"), ("env", "aligned")])
+def test_maddpg_ps_auto_critic_slots_share_as_the_reward_decides(reward, same_as):
+    """I9 in the policy evolution: --critic-slots auto on simple_spread gives the very numbers of
+    sender under the shared reward and of aligned under mpe2's, and the two differ."""
+    ps = importlib.import_module("maddpg_ps")
+    results = {}
+    for slots in ("auto", "sender", "aligned"):
+        agents, networks, _, buffer, args = setup(ps, 3)
+        args = dataclasses.replace(args, env="simple_spread", reward=reward, critic_slots=slots)
+        schedule = ps.ShareSchedule({"agent": [0, 1, 2]}, ["agent"], np.random.default_rng(9), share_every=100,
+                                    share_every_end=50, schedule="constant", episodes=1.0, last_share_step={"agent": 900},
+                                    share_credit={"agent": 0}, shares={"agent": 0})
+        ps.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"), schedule, 1000, 0)
+        results[slots] = snapshot(networks)["critic"]
+    assert all(torch.equal(a, b) for a, b in zip(results["auto"], results[same_as]))
+    assert not all(torch.equal(a, b) for a, b in zip(results["sender"], results["aligned"]))

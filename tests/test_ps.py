@@ -207,3 +207,17 @@ def test_two_soft_shares_leave_a_squared_gap():
         maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0))
     gap = flat(networks["actor"][1]) - before["actor"][0]
     assert torch.allclose(gap, 0.05 ** 2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)
+
+
+def test_critic_slots_auto_decides_per_class_from_the_reward():
+    """I9: auto sends critics as they are where the class's rewards are one, re-slotted elsewhere;
+    sender and aligned apply as they are, whatever the scenario."""
+    decide = maddpg_ps.class_critic_slots
+    assert decide("auto", "simple_spread", "env", "agent") == "aligned"
+    assert decide("auto", "simple_spread", "team", "agent") == "sender"
+    assert decide("auto", "simple_tag", "env", "adversary") == "sender"
+    assert decide("auto", "simple_world_comm", "env", "agent") == "aligned"
+    assert decide("auto", "simple_world_comm", "env", "adversary") == "aligned"
+    for fixed in ("sender", "aligned"):
+        assert decide(fixed, "simple_spread", "team", "agent") == fixed
+        assert decide(fixed, "simple_tag", "env", "adversary") == fixed

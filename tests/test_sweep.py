@@ -314,3 +314,70 @@ def test_long_run_critic_loss_by_hand(tmp_path):
     # (-147 - 144) / 2 / 3 = -48.50
     row = next(line for line in lines if line.startswith("| remedy_spread60k_team | both remedies"))
     assert row == "| remedy_spread60k_team | both remedies (the default) | 2 | 46.25 [1.00, 91.50] | -48.50 |"
+
+
+@pytest.mark.unit
+def test_the_second_rule_by_hand():
+    """docs/results.md, "The second rule": qualify by no interval wholly below zero, then the larger
+    mean; if none qualifies, the fewest conditions below, then the mean; ties to today's default."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+
+    conditions = [condition for _, condition, _, _, _ in stats.SECOND_RULE_CONDITIONS]
+    both, auto, optstate = stats.SECOND_RULE_READINGS
+
+    def cell(diff, low, high, seeds=6):
+        return {"diff": diff, "low": low, "high": high, "p": 0.5, "seeds": (seeds, seeds)}
+
+    differences = {}
+    for condition in conditions:
+        differences[(condition, both)] = cell(+0.5, -0.5, +1.5)
+        differences[(condition, auto)] = cell(+1.0, -0.5, +2.5)
+        differences[(condition, optstate)] = cell(+2.0, +1.0, +3.0)
+    winner, verdicts, final = stats.second_rule(differences)
+    assert (winner, final) == (optstate, True) and verdicts[optstate] == "qualifies; mean difference +2.00"
+    differences[(conditions[5], optstate)] = cell(-2.0, -3.0, -0.1)  # chasing, as measured
+    winner, verdicts, _ = stats.second_rule(differences)
+    assert winner == auto and verdicts[optstate].startswith(f"below MADDPG on {conditions[5]}; ")
+    # none qualifies: the fewest conditions below wins (both, the optimizer state: one; auto: two), then the mean
+    differences[(conditions[6], both)] = differences[(conditions[6], auto)] = cell(-2.0, -4.0, -0.3)
+    differences[(conditions[7], auto)] = cell(-1.0, -1.5, -0.2)
+    assert stats.second_rule(differences)[0] == optstate
+    # however the means compare
+    differences[(conditions[7], optstate)] = cell(-1.0, -1.5, -0.2)
+    assert stats.second_rule(differences)[0] == both
+    # a tie in the count and the mean goes to today's default
+    differences = {(condition, reading): cell(+0.5, -0.5, +1.5) for condition in conditions for reading in (both, auto, optstate)}
+    assert stats.second_rule(differences)[0] == stats.SECOND_RULE_DEFAULT == both
+    # provisional while a 60000-episode cell has fewer than six seeds; no winner while one is missing
+    differences[(conditions[7], auto)] = cell(+1.0, -0.5, +2.5, seeds=2)
+    assert stats.second_rule(differences)[2] is False
+    del differences[(conditions[6], optstate)]
+    winner, verdicts, final = stats.second_rule(differences)
+    assert winner is None and verdicts[optstate] == f"not run on {conditions[6]}" and not final
+
+
+@pytest.mark.unit
+def test_the_second_rules_cells_name_runs_of_their_reading():
+    """Every cell of the second rule names runs the matrix defines, and I9's cell names the runs whose
+    critic slots are what --critic-slots auto gives in that condition's scenario and reward."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stats
+    import sweep
+
+    import maddpg_ps
+
+    runs_by_name = {(name, run.label): run for name, runs in sweep.experiments([1], 1.0).items() for run in runs}
+    for key, condition, class_name, (env_id, reward), runs in stats.SECOND_RULE_CONDITIONS:
+        cells = stats.second_rule_runs(class_name, (env_id, reward), runs)
+        assert set(cells) == set(stats.SECOND_RULE_READINGS), condition
+        for reading, (ps_experiment, ps_label, maddpg_experiment) in cells.items():
+            assert (maddpg_experiment, "MADDPG") in runs_by_name, condition
+            run = runs_by_name[(ps_experiment, ps_label)]
+            words = [*run.env_args, *run.extra, *run.pinned]  # what the script is given
+            assert "--share-optimizer-state" in words and "--no-share-optimizer-state" not in words, (condition, reading)
+            assert words[words.index("--env") + 1] == env_id and ("team" in words) == (reward == "team"), condition
+            slots = words[len(words) - 1 - words[::-1].index("--critic-slots") + 1]
+            expected = {"both": "aligned", "--share-optimizer-state": "sender",
+                        "--critic-slots auto": maddpg_ps.class_critic_slots("auto", env_id, reward, class_name)}[reading]
+            assert slots == expected, (condition, reading, slots)
