@@ -60,6 +60,7 @@ import functools
 import hashlib
 import json
 import os
+import platform
 import random
 import re
 import shlex
@@ -72,56 +73,9 @@ from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from typing import Any, Callable, Literal, NoReturn, Optional
 
-# Portable numerics (--numerics portable; docs/running.md, "Reproducibility"): the same floats on
-# every x86-64 CPU with AVX2, Intel or AMD. Each library picks its kernels by the CPU it finds when
-# it loads, so the caps go into the environment before numpy and torch are imported; a value
-# already set is kept. They make a run slower (MKL's compatible path makes the matrix products
-# slower; docs/speed.md has the figures), so the default is native: each library's fastest kernels.
-PORTABLE_NUMERICS = {
-    "ATEN_CPU_CAPABILITY": "avx2",  # torch's vectorised kernels: AVX-512 CPUs would take avx512
-    "MKL_CBWR": "COMPATIBLE",  # MKL: one code path on Intel and AMD (AVX2 differs between the two vendors)
-    "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN's kernels
-    "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS, the acting path's matmuls: kernels differ per core type
-    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's own SIMD loops stop at AVX2
-}
-
-
-def numerics_on_command_line(argv: list[str]) -> str:
-    """--numerics as typed (--numerics X or --numerics=X), read before tyro parses the command line
-    (which then checks the value), because the caps must be set before torch loads; else native."""
-    for position, token in enumerate(argv):
-        if token == "--":
-            break
-        if token == "--numerics" and position + 1 < len(argv):
-            return argv[position + 1]
-        if token.startswith("--numerics="):
-            return token.split("=", 1)[1]
-    return "native"
-
-
-def cpu_has_avx2() -> bool:
-    """Whether the caps can apply: an x86-64 CPU whose flags list AVX2 and FMA (elsewhere, native)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((line.split() for line in f if line.startswith("flags")), [])
-    except OSError:
-        return False
-    return {"avx2", "fma"} <= set(flags)
-
-
-# the mode this process runs in: its command line's when it is the script, else native
-NUMERICS = numerics_on_command_line(sys.argv[1:]) if __name__ == "__main__" else "native"
-if NUMERICS == "portable" and cpu_has_avx2():
-    for _name, _value in PORTABLE_NUMERICS.items():
-        os.environ.setdefault(_name, _value)
-
 # SIGHUP (a closed terminal) exists on POSIX systems only; Windows has SIGINT and SIGTERM
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
-
-if __name__ == "__main__":
-    # Importing torch takes seconds. Until the run installs its own handlers (StopRequest), Ctrl-C,
-    # SIGTERM and SIGHUP end the process at once, with the shell's status 128 + signal and no
-    # traceback: nothing is written before then (--evaluate writes its one file last, atomically).
+if __name__ == "__main__":  # until the run's own handlers (StopRequest): a stop while torch loads exits quietly
     for _signum in STOP_SIGNALS:
         signal.signal(_signum, lambda signum, frame: sys.exit(128 + signum))
 
@@ -902,6 +856,7 @@ def reset_env(env: Any, args: Args, checkpoint: Optional[dict[str, Any]]) -> dic
 def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
     """A whole run, new or resumed from `checkpoint`: the networks, the training loop [L1]-[L17], the end
     of the run. The bookkeeping it calls (checkpoints, summaries, logs, signals) is below the banner."""
+    seed_everything(args)
     device = torch.device("cuda" if args.cuda else "cpu")
     env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend)
     specs = mpe_utils.agent_specs(env)
@@ -1041,9 +996,6 @@ def validate_args(args: Args) -> None:
         return not re.search("[\ud800-\udfff]", text)
 
     defaults = Args()
-    need(args.numerics == NUMERICS or args.evaluate is not None,
-         f"this run was made with --numerics {args.numerics}: resume it with --numerics {args.numerics}, so that it "
-         f"goes on with the same floats (the mode must be known before torch loads)")
     mpe_utils.scenario_kwargs(args.env, counts_of(args))  # unknown env, inapplicable counts
     if args.env_backend == "fast":
         mpe_utils.check_fast_backend()
@@ -1098,38 +1050,90 @@ def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[
                              f"of agent {names[bad_agents[0]]} at env step {global_step}")
 
 
+# Portable numerics (--numerics portable; docs/running.md, "Reproducibility"): the same floats on
+# every x86-64 CPU with AVX2, Intel or AMD. Each library picks its kernels by the CPU it finds when
+# it loads, so these caps must be in the environment before numpy and torch are imported: the sweep
+# and the fingerprint set them in each run's environment, and a run started by hand without them
+# starts itself again with them (enter_numerics). They make a run slower (MKL's compatible path
+# makes the matrix products slower; docs/speed.md has the figures), so the default is native.
+PORTABLE_NUMERICS = {
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's vectorised kernels: AVX-512 CPUs would take avx512
+    "MKL_CBWR": "COMPATIBLE",  # MKL: one code path on Intel and AMD (AVX2 differs between the two vendors)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN's kernels
+    "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS, the acting path's matmuls: kernels differ per core type
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's own SIMD loops stop at AVX2
+}
+
+
+def cpu_identity() -> dict[str, str]:
+    """The CPU as the operating system reports it: vendor and model from /proc/cpuinfo (Linux), else
+    Python's platform module, and the architecture. No instruction is run to ask the CPU itself, so
+    under qemu-user (whose /proc/cpuinfo is the host's) this is the host: the fingerprint's emulated
+    check asks the emulated CPU with the `cpuid` tool under the same launcher (benchmarks/fingerprint.py)."""
+    fields_seen: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                fields_seen.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    return {"vendor": fields_seen.get("vendor_id") or "unknown",
+            "model": fields_seen.get("model name") or platform.processor() or "unknown", "machine": platform.machine()}
+
+
+def cpu_has_avx2() -> bool:
+    """Whether the caps can apply: an x86-64 CPU whose flags list AVX2 and FMA (elsewhere, native)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        return False
+    return {"avx2", "fma"} <= set(flags)
+
+
+def numerics_in_force() -> dict[str, Optional[str]]:
+    return {name: os.environ.get(name) for name in PORTABLE_NUMERICS}
+
+
+def numerics_settings(mode: str) -> dict[str, Optional[str]]:
+    """What --numerics `mode` puts in force on this machine: the caps (portable, on an x86-64 CPU with
+    AVX2 and FMA) or none of them (native, or a CPU where the caps cannot apply)."""
+    portable = mode == "portable" and cpu_has_avx2()
+    return {name: value if portable else None for name, value in PORTABLE_NUMERICS.items()}
+
+
+def enter_numerics(wanted: dict[str, Optional[str]], why: str) -> None:
+    """Make `wanted` the caps in force (None: unset). A cap set in the environment to another value is a
+    ConfigError naming it, never overridden; caps that are only missing are added by starting the script
+    again with them (os.execv keeps the process and its arguments), since numpy and torch read them when
+    they load. `why` says whose numerics they are, for the messages."""
+    in_force = numerics_in_force()
+    for name, value in wanted.items():
+        if in_force[name] is not None and in_force[name] != value:
+            need = f"{name}={value}" if value is not None else f"{name} unset"
+            raise ConfigError(f"{name}={in_force[name]} is set in the environment, but {why} needs {need}: "
+                              f"change it, so that the run computes the floats it should")
+    if in_force == wanted:
+        return
+    if os.name != "posix":  # Windows' exec starts another process: ask for the caps instead
+        raise ConfigError(f"{why} needs " + " ".join(f"{n}={v}" for n, v in wanted.items() if v)
+                          + " in the environment before Python starts (docs/running.md, Reproducibility)")
+    print("numerics: starting again with " + " ".join(f"{n}={v}" for n, v in wanted.items() if v and not in_force[n])
+          + f" in the environment ({why})", flush=True)
+    os.execve(sys.executable, sys.orig_argv, {**os.environ, **{n: v for n, v in wanted.items() if v}})
+
+
 def numerics_record() -> dict[str, Any]:
     """What decides a run's floats on a CPU (docs/running.md, "Reproducibility"): the mode, the caps in
-    force, the CPU as its CPUID instruction reports it (so that a run under an emulator, qemu-user, whose
-    /proc/cpuinfo is the host's, records the emulated CPU), torch's kernels and the libraries' versions."""
-    try:
-        import ctypes
-        import mmap
-        # cpuid(leaf, subleaf, uint32 out[4]): push rbx; eax=edi; ecx=esi; r8=rdx; cpuid; store eax..edx; pop rbx; ret
-        code = bytes.fromhex("53" "89f8" "89f1" "4989d0" "0fa2" "418900" "41895804" "41894808" "4189500c" "5b" "c3")
-        memory = mmap.mmap(-1, len(code), prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC)
-        memory.write(code)
-        function = ctypes.CFUNCTYPE(None, ctypes.c_uint32, ctypes.c_uint32, ctypes.c_void_p)(
-            ctypes.addressof(ctypes.c_char.from_buffer(memory)))
-
-        def cpuid(leaf: int) -> bytes:
-            out = (ctypes.c_uint32 * 4)()
-            function(leaf, 0, ctypes.addressof(out))
-            return bytes(out)  # eax, ebx, ecx, edx
-
-        leaf0 = cpuid(0)
-        vendor = (leaf0[4:8] + leaf0[12:16] + leaf0[8:12]).decode("ascii", "replace")  # ebx, edx, ecx
-        model = b"".join(cpuid(leaf) for leaf in (0x80000002, 0x80000003, 0x80000004))
-        cpu = {"vendor": vendor, "model": model.split(b"\0")[0].decode("ascii", "replace").strip()}
-    except Exception:  # not x86-64, or no executable memory: the record says so, the run goes on
-        cpu = {"vendor": "unknown", "model": "unknown"}
+    force, the CPU (cpu_identity), torch's kernels as torch chose them, and the libraries' versions."""
     mkl = re.search(r"Math Kernel Library Version ([0-9.]+)", torch.__config__.show())
-    in_force = {name: os.environ.get(name) for name in PORTABLE_NUMERICS}
+    in_force = numerics_in_force()
     return {
         # what is in force, whatever set it: native (no cap: the default, or a CPU without AVX2),
         # portable (every cap), or custom (some, or other values, set by hand)
         "mode": "portable" if in_force == PORTABLE_NUMERICS else "native" if not any(in_force.values()) else "custom",
-        "settings": in_force, **cpu, "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "settings": in_force, **cpu_identity(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "torch": torch.__version__, "numpy": np.__version__, "mkl": mkl.group(1) if mkl else None,
     }
 
@@ -1192,6 +1196,9 @@ def payload_digest(payload: Any) -> str:
 
     feed(payload)
     return digest.hexdigest()
+
+
+RUN_LOCKS: list[Any] = []  # locks taken before a run's folder is read (a resume's), held for the process's life
 
 
 def lock_run_dir(run_dir: str) -> Any:
@@ -1306,12 +1313,19 @@ def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
     try:
         checkpoint = None
         if args.resume and not args.evaluate:  # with both, validate_args says that they exclude each other
+            if os.path.isfile(args.resume):  # the run's lock before its checkpoint is read: a live run is refused
+                RUN_LOCKS.append(lock_run_dir(os.path.dirname(os.path.abspath(args.resume))))
             checkpoint = load_checkpoint(args.resume)
             if checkpoint["algorithm"] != ALGORITHM:
                 raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; "
                                   f"resume it with {checkpoint['algorithm']}.py")
             args = resumed_args(args, checkpoint, typed)
         validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
+        if checkpoint is not None:  # a resumed run goes on with the floats it was made with, or not at all
+            enter_numerics(checkpoint.get("numerics_settings") or numerics_settings(args.numerics),
+                           f"this run (made with --numerics {args.numerics})")
+        elif args.numerics == "portable":
+            enter_numerics(numerics_settings("portable"), "--numerics portable")
         if args.evaluate:
             checkpoint = load_checkpoint(args.evaluate)
             # the architecture is the checkpoint's, and so is the reward unless --reward is typed
@@ -1392,6 +1406,7 @@ def write_gif(frames: list[np.ndarray], path: str) -> None:
 def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     """--evaluate: the checkpoint's agents without exploration noise; evaluation.json beside it. A
     signal ends it at once, with nothing written (see the top of the file)."""
+    seed_everything(args)
     specs = mpe_utils.agent_specs(mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend))
     guard(mpe_utils.check_env_config, checkpoint["env_config"],
           mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs), args.evaluate)
@@ -1448,6 +1463,7 @@ class Run:
         self.log_step = self.return_log_step = self.return_log_episode = 0
         self.last_update: dict[int, int] = {}  # agent: the policy evolution of its last update
         self.log_error: Optional[WriteError] = None
+        self.numerics = numerics_record()  # now, so that the end of the run asks nothing more of the machine
         if checkpoint is not None:
             self.run_dir, self.run_name = os.path.dirname(os.path.abspath(args.resume)), checkpoint["run_name"]
             self.lock = lock_run_dir(self.run_dir)  # before anything in it is touched
@@ -1547,6 +1563,7 @@ class Run:
         checkpoint = {
             "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": self.env_config,
             "run_name": self.run_name, "agent_names": self.names, "agent_classes": self.classes,
+            "numerics_settings": self.numerics["settings"],  # a resume must compute with the same (enter_numerics)
             **{kind: [net.state_dict() for net in nets] for kind, nets in self.networks.items()},
             **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in self.optimizers.items()},
             **{key: getattr(self, key) for key in self.COUNTERS},
@@ -1602,7 +1619,7 @@ class Run:
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
             "final_team_return": float(final.sum()),
             "torch_threads": args.torch_threads, "device": "cuda" if args.cuda else "cpu", "torch_version": torch.__version__,
-            "numerics": numerics_record(),
+            "numerics": self.numerics,
         }
 
     def fail(self, error: Exception) -> NoReturn:
@@ -1756,23 +1773,23 @@ class QuietStream:
 
 
 def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
-    """The end of a run, in the order that keeps the most of it if it is stopped part way: the checkpoint
-    (interrupted, failed, --save-model, --checkpoint-every), returns.csv and summary.json, and only then the
+    """The end of a run, in the order that keeps the most of it if it is stopped part way: returns.csv, the
+    checkpoint (interrupted, failed, --save-model, --checkpoint-every) and summary.json, and only then the
     noise-free evaluation of a finished run (--save-model, --capture-video), into summary.json. The exit
     status: 0 finished; 128 + the signal's number after a signal; 1, with one `error:` line, after a write error."""
     run.stop_clock()
     args, log_error = run.args, run.log_error  # the loop stopped on log_error: the run failed, with its checkpoint written now
     status = "failed" if log_error else "finished" if run.episode >= args.total_episodes else "interrupted"
     summary_path, path = os.path.join(run.run_dir, "summary.json"), None
+    result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}  # computed, not asked of the machine
     try:
+        run.write_returns_csv()  # first: the run's curve, whatever fails after it
         # a finished run rewrites a checkpoint it has (an interruption's, say), so that none is older than its summary
         if (status != "finished" or args.save_model or args.checkpoint_every
                 or os.path.exists(os.path.join(run.run_dir, "checkpoint.pt"))):
             path = run.checkpoint()
             print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
                   flush=True)
-        result = {**run.summary(status), **({"error": str(log_error)} if log_error else {})}
-        run.write_returns_csv()
         write_json(summary_path, result)  # before the evaluation: a signal or a kill during it keeps both
         if status == "finished" and (args.save_model or args.capture_video):
             result["evaluation"] = final_evaluation(run, stop, specs, id_features)
@@ -1828,7 +1845,6 @@ def final_evaluation(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpe
 def main(args: Args) -> None:
     """The command line's choice: --evaluate a checkpoint, or train (a new run, or --resume one)."""
     args, checkpoint = checked_args(args)
-    seed_everything(args)
     if args.evaluate:
         evaluate_checkpoint(args, checkpoint)
     else:

@@ -15,8 +15,10 @@ from checkpoint.pt), and the CPU and numerics the run recorded in its summary.js
 
 `check --numerics native` runs them with each library's own kernel choice, to show what the
 portable mode buys on a CPU. `--launcher` goes before every run's python, so that each run is a process of its own on the
-emulated CPU (a child started by an emulated process would run natively); each run's summary says
-which CPU it saw, and `check` prints it.
+emulated CPU (a child started by an emulated process would run natively; the runs get their caps in
+the environment, so that no script starts itself again). Under qemu-user a run's own record of its CPU
+is the host's (/proc/cpuinfo), so `check` asks the emulated CPU with the `cpuid` tool under the same
+launcher and prints both.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ import csv
 import hashlib
 import json
 import os
+import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -79,11 +83,13 @@ def one_run(name: str, launcher: list[str], workdir: str, numerics: str) -> dict
     script, flags = RUNS[name]
     command = [*launcher, sys.executable, os.path.join(ROOT, script), *flags, *SHORT, "--numerics", numerics,
                "--output-dir", workdir, "--exp-name", name]
-    env = run_environment()  # as the sweep runs them: one thread, no cap inherited from this shell
+    env = run_environment(numerics)  # as the sweep runs them: one thread, the mode's caps and no others
     done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT)
     if done.returncode != 0:
         tail = (done.stdout + done.stderr).strip().splitlines()[-1:] or ["(no output)"]
         raise SystemExit(f"error: run {name} failed with exit status {done.returncode}: {tail[0]}")
+    if "numerics: starting again" in done.stdout:  # under a launcher, the second start would run natively
+        raise SystemExit(f"error: run {name} started itself again to set its numerics; they should be in its environment")
     (run_dir,) = [os.path.join(workdir, d) for d in os.listdir(workdir) if f"__{name}__" in d]
     with open(os.path.join(run_dir, "summary.json")) as f:
         numerics = json.load(f)["numerics"]
@@ -95,6 +101,21 @@ def one_run(name: str, launcher: list[str], workdir: str, numerics: str) -> dict
             "numerics": numerics}
 
 
+def launcher_cpu(launcher: list[str]) -> dict[str, str]:
+    """The CPU that `launcher` emulates, as its CPUID instruction reports it there. A run records the CPU
+    its operating system reports (cpu_identity in the scripts), and under qemu-user /proc/cpuinfo is the
+    host's; so the emulated CPU is asked by the `cpuid` tool (Debian's package cpuid), run under the same
+    launcher as every run, and the check prints it beside the run's own record."""
+    tool = shutil.which("cpuid")
+    if tool is None:
+        raise SystemExit("error: --launcher needs the `cpuid` tool to record the emulated CPU (apt-get install cpuid)")
+    done = subprocess.run([*launcher, tool, "-1"], capture_output=True, text=True)
+    found = dict(re.findall(r'^\s*(vendor_id|brand) = "(.*)"', done.stdout, re.MULTILINE))
+    if done.returncode != 0 or "vendor_id" not in found:
+        raise SystemExit(f"error: `{shlex.join([*launcher, 'cpuid', '-1'])}` failed: {(done.stderr.strip() or '?').splitlines()[-1]}")
+    return {"vendor": found["vendor_id"], "model": found.get("brand", "unknown")}
+
+
 def run_all(launcher: list[str], names: list[str], jobs: int, numerics: str) -> dict[str, dict]:
     with tempfile.TemporaryDirectory(prefix="fingerprint_") as workdir:
         def run(name: str) -> tuple[str, dict]:
@@ -103,12 +124,19 @@ def run_all(launcher: list[str], names: list[str], jobs: int, numerics: str) -> 
             return name, one_run(name, launcher, folder, numerics)
 
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            return dict(pool.map(run, names))
+            results = dict(pool.map(run, names))
+    if launcher:
+        emulated = launcher_cpu(launcher)
+        for result in results.values():
+            result["emulated_cpu"] = emulated
+    return results
 
 
 def cpu_line(result: dict) -> str:
     cpu = result["cpu"]
-    return f"{cpu['vendor']} {cpu['model']!r}, torch {cpu['torch_cpu_capability']}, numerics {result['numerics']['mode']}"
+    seen = (f"{result['emulated_cpu']['vendor']} {result['emulated_cpu']['model']!r} (emulated; the host's record: "
+            f"{cpu['vendor']} {cpu['model']!r})" if "emulated_cpu" in result else f"{cpu['vendor']} {cpu['model']!r}")
+    return f"{seen}, torch {cpu['torch_cpu_capability']}, numerics {result['numerics']['mode']}"
 
 
 def main() -> None:

@@ -319,25 +319,45 @@ def command_of(run: Run, checkpoint_every: int, numerics: str = "portable") -> l
             "--exp-name", run.run_id]
 
 
-def numerics_caps() -> list[str]:
-    """The environment variables of maddpg.py's PORTABLE_NUMERICS, read from its source (importing
-    it would load torch into the driver)."""
+def portable_numerics() -> dict[str, str]:
+    """maddpg.py's PORTABLE_NUMERICS (the caps and their values), read from its source (importing it
+    would load torch into the driver)."""
     with open(os.path.join(ROOT, "maddpg.py")) as f:
         tree = ast.parse(f.read())
     for node in tree.body:
         if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", None) == "PORTABLE_NUMERICS":
-            return list(ast.literal_eval(node.value))
+            return dict(ast.literal_eval(node.value))
     raise RuntimeError("maddpg.py defines no PORTABLE_NUMERICS")
 
 
-def run_environment() -> dict[str, str]:
-    """A run's environment: one thread, and no numerics cap inherited from the driver's or a
-    worker's shell, so that the run's --numerics alone decides its floats and every node of a
-    cluster, whatever its CPU, computes the same ones (docs/running.md, "Reproducibility"). The
-    threads are benchmarks/timing.py's, as every timed run's."""
+def numerics_caps() -> list[str]:
+    """The environment variables of the portable numerics."""
+    return list(portable_numerics())
+
+
+def cpu_has_avx2() -> bool:
+    """As the scripts decide whether the caps can apply: an x86-64 CPU whose flags list AVX2 and FMA."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        return False
+    return {"avx2", "fma"} <= set(flags)
+
+
+def run_environment(numerics: str = "native") -> dict[str, str]:
+    """A run's environment: one thread, no numerics cap inherited from the driver's or a worker's
+    shell, and, for `numerics` portable, the caps themselves (where the CPU has AVX2, as the script
+    decides), so that the run's --numerics alone decides its floats, every node of a cluster computes
+    the same ones, and the script need not start itself again to set them (docs/running.md,
+    "Reproducibility"; under qemu-user such a second start would leave the emulator). The threads are
+    benchmarks/timing.py's, as every timed run's."""
     env = one_thread_env()
-    for name in numerics_caps():
+    caps = portable_numerics()
+    for name in caps:
         env.pop(name, None)
+    if numerics == "portable" and cpu_has_avx2():
+        env.update(caps)
     return env
 
 
@@ -377,7 +397,7 @@ def execute(run: Run, checkpoint_every: int, isolated: bool = False,
                     return run, None, 0.0
                 process = subprocess.Popen(
                     command_of(run, checkpoint_every, numerics), stdout=log, stderr=subprocess.STDOUT,
-                    env=run_environment(), cwd=ROOT, start_new_session=True, pass_fds=(descriptor,),
+                    env=run_environment(numerics), cwd=ROOT, start_new_session=True, pass_fds=(descriptor,),
                     preexec_fn=die_with_parent(os.getpid()))
                 LIVE[run.run_id] = process
             with open(pid_path, "w") as f:

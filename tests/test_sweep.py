@@ -166,6 +166,8 @@ def test_sweep_passes_its_numerics_mode_and_drops_inherited_caps(monkeypatch, tm
         monkeypatch.setenv(name, "left-over")
     env = sweep.run_environment()
     assert env["OMP_NUM_THREADS"] == "1" and not set(caps) & set(env)  # the run's --numerics alone decides
+    # a portable run gets the caps themselves, so that the script need not start itself again
+    assert {name: sweep.run_environment("portable")[name] for name in caps} == sweep.portable_numerics()
     monkeypatch.setattr(sweep, "SWEEP_DIR", str(tmp_path))
     run = sweep.experiments([1], 0.001)["fig4_spread"][0]
     for mode in ("portable", "native"):
