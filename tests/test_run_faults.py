@@ -41,6 +41,26 @@ def test_a_second_process_on_a_running_run_is_refused(script, tmp_path):
     assert resumed.returncode == 0, resumed.stderr  # the lock went with its process
 
 
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_a_resume_takes_the_runs_lock_before_it_reads_the_checkpoint(script, tmp_path):
+    """A resume that read the checkpoint first, and took the lock once its networks were built, went on
+    from a stale checkpoint after the live run ended, over its results. Here the folder's lock is held
+    and its checkpoint unreadable: a resume that locks first names the holder, never the file."""
+    import fcntl
+
+    run_dir = tmp_path / "live_run"
+    run_dir.mkdir()
+    (run_dir / "checkpoint.pt").write_bytes(b"not yet written")
+    with open(run_dir / "run.lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        second = run(script, "--resume", str(run_dir / "checkpoint.pt"))
+    assert second.returncode == 2
+    assert second.stderr.startswith(f"error: {str(run_dir)!r} is being run by another process (pid {os.getpid()}, "), second.stderr
+    assert second.stderr.count("\n") == 1 and sorted(os.listdir(run_dir)) == ["checkpoint.pt", "run.lock"]
+
+
 def scalars(run_dir: str) -> dict[tuple[str, int], float]:
     """Every (tag, step) of the run's event files, the newest file's value where a resume repeats one."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
