@@ -250,20 +250,6 @@ def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
         target_param.lerp_(param, tau)
 
 
-def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
-                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
-    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
-    moment before the step and the gradient the step applied (still in .grad); NaN before the
-    network's first step, which has no moment yet."""
-    params = list(network.parameters())
-    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
-    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
-        return step.item(), float("nan")
-    gradient = torch.cat([p.grad.reshape(-1) for p in params])
-    moment = torch.cat([m.reshape(-1) for m in moments_before])
-    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
-
-
 # ---------------------------------------------------------------------------- acting
 # Acting runs every environment step on one observation per agent, where torch's per-call
 # overhead costs more than a plain numpy forward pass (docs/speed.md). So each class's actors are copied to numpy,
@@ -456,14 +442,6 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: 
     return qf_loss.item(), pg_loss.item(), q.mean().item()
 
 
-def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str]:
-    for name, module in named_modules:
-        for param in module.parameters():
-            if not torch.isfinite(param).all():
-                return name
-    return None
-
-
 # ---------------------------------------------------------------------------- the policy evolution
 def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.random.Generator, args: Args,
                      device: torch.device) -> dict[int, tuple[float, float, float]]:
@@ -475,6 +453,9 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
         batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] agent i's own minibatch
         losses[i] = update_agent(i, batch, agents, args)  # [L11]-[L15]
     return losses
+
+
+EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
@@ -573,7 +554,7 @@ def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[i
 def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
                 global_step: Optional[int] = None) -> dict[str, np.ndarray]:
     """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
-    first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
+    first agent whose action is NaN: finite but huge parameters (4e30, say)
     overflow in the softmax, and the env would stop with a traceback instead."""
     actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
     if not np.isfinite(joint_action).all():
@@ -686,9 +667,11 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
 
 
 # ============================================================================ run bookkeeping (not the algorithm)
-# The command line's checks and the resume rules, --evaluate, the run directory, checkpoints,
-# returns.csv, summary.json, signals, progress and TensorBoard logs: main() and train() call these,
-# and none of it changes a number.
+# The command line's checks and the resume rules, the numerics, --evaluate, the run directory,
+# checkpoints, returns.csv, summary.json, signals, progress, diagnostics and TensorBoard logs:
+# main() and train() call these, and none of it changes a number. Above this line the only
+# bookkeeping is train()'s calls into `run` and `stop`, its first line of output and its timer of
+# the policy evolutions, and in maddpg_ps.py policy_evolution's timer of the shares.
 def fail(message: str, status: int = 2) -> NoReturn:
     """One `error:` line, then exit: 2 for bad input and for a run that diverged, 1 for a file that could not be written."""
     print(f"error: {message}", file=sys.stderr)
@@ -701,6 +684,31 @@ def guard(function: Callable[..., Any], *arguments: Any) -> Any:
         return function(*arguments)
     except ConfigError as error:
         fail(str(error))
+
+
+# The diagnostics that the logs report (optimizer steps and moments, the sharing classes' spread,
+# the first non-finite network); none of them changes a number.
+@torch.no_grad()
+def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
+                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
+    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
+    moment before the step and the gradient the step applied (still in .grad); NaN before the
+    network's first step, which has no moment yet."""
+    params = list(network.parameters())
+    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
+    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
+        return step.item(), float("nan")
+    gradient = torch.cat([p.grad.reshape(-1) for p in params])
+    moment = torch.cat([m.reshape(-1) for m in moments_before])
+    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
+
+
+def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str]:
+    for name, module in named_modules:
+        for param in module.parameters():
+            if not torch.isfinite(param).all():
+                return name
+    return None
 
 
 # 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
@@ -719,7 +727,6 @@ MINIMUMS = {"seed": 0, "max_cycles": 1, "total_episodes": 1, "batch_size": 1, "b
             "hidden_dim": 1, "logit_reg": 0, "torch_threads": 1, "print_every": 1, "log_every": 1, "checkpoint_every": 0,
             "eval_episodes": 1}
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
-EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
 def validate_args(args: Args) -> None:
@@ -1379,6 +1386,7 @@ class Run:
             self.scalar(f"losses/qf_loss/{self.names[i]}", qf_loss)
             self.scalar(f"losses/actor_loss/{self.names[i]}", pg_loss)
             self.scalar(f"losses/qf_values/{self.names[i]}", q_mean)
+        self.scalar("charts/policy_evolution_seconds", self.policy_evolution_seconds)
         now = time.perf_counter()
         self.scalar("charts/SPS", (self.global_step - self.sps_step) / (now - self.last_log_time))
         self.log_step, self.sps_step, self.last_log_time = self.global_step, self.global_step, now

@@ -470,27 +470,6 @@ def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[t
         state_k["step"].copy_(state_i["step"])
 
 
-@torch.no_grad()
-def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
-                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
-    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
-    moment before the step and the gradient the step applied (still in .grad); NaN before the
-    network's first step, which has no moment yet."""
-    params = list(network.parameters())
-    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
-    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
-        return step.item(), float("nan")
-    gradient = torch.cat([p.grad.reshape(-1) for p in params])
-    moment = torch.cat([m.reshape(-1) for m in moments_before])
-    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
-
-
-def mean_pairwise_distance(modules: list[nn.Module]) -> float:
-    """The mean L2 distance between the flattened parameters of every pair of the modules."""
-    flat = torch.stack([torch.cat([p.flatten() for p in module.parameters()]) for module in modules])
-    return torch.pdist(flat).mean().item()
-
-
 # ---------------------------------------------------------------------------- acting
 # Acting runs every environment step on one observation per agent, where torch's per-call
 # overhead costs more than a plain numpy forward pass (docs/speed.md). So each class's actors are copied to numpy,
@@ -683,14 +662,6 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: 
     return qf_loss.item(), pg_loss.item(), q.mean().item()
 
 
-def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str]:
-    for name, module in named_modules:
-        for param in module.parameters():
-            if not torch.isfinite(param).all():
-                return name
-    return None
-
-
 # ---------------------------------------------------------------------------- the policy evolution
 def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.random.Generator, args: Args,
                      device: torch.device, schedule: ShareSchedule, global_step: int,
@@ -726,6 +697,9 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
                                     schedule.rng, critic_columns, optimizers)  # [Alg1 L13]-[Alg1 L15]
             schedule.record(class_name, global_step, carried, due, time.perf_counter() - share_start)
     return losses
+
+
+EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
 def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
@@ -949,9 +923,11 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
 
 
 # ============================================================================ run bookkeeping (not the algorithm)
-# The command line's checks and the resume rules, --evaluate, the run directory, checkpoints,
-# returns.csv, summary.json, signals, progress and TensorBoard logs: main() and train() call these,
-# and none of it changes a number.
+# The command line's checks and the resume rules, the numerics, --evaluate, the run directory,
+# checkpoints, returns.csv, summary.json, signals, progress, diagnostics and TensorBoard logs:
+# main() and train() call these, and none of it changes a number. Above this line the only
+# bookkeeping is train()'s calls into `run` and `stop`, its first line of output and its timer of
+# the policy evolutions, and in maddpg_ps.py policy_evolution's timer of the shares.
 def fail(message: str, status: int = 2) -> NoReturn:
     """One `error:` line, then exit: 2 for bad input and for a run that diverged, 1 for a file that could not be written."""
     print(f"error: {message}", file=sys.stderr)
@@ -964,6 +940,37 @@ def guard(function: Callable[..., Any], *arguments: Any) -> Any:
         return function(*arguments)
     except ConfigError as error:
         fail(str(error))
+
+
+# The diagnostics that the logs report (optimizer steps and moments, the sharing classes' spread,
+# the first non-finite network); none of them changes a number.
+@torch.no_grad()
+def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
+                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
+    """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
+    moment before the step and the gradient the step applied (still in .grad); NaN before the
+    network's first step, which has no moment yet."""
+    params = list(network.parameters())
+    step = torch.sqrt(sum(((p.detach() - before) ** 2).sum() for p, before in zip(params, params_before)))
+    if any(m is None for m in moments_before) or any(p.grad is None for p in params):
+        return step.item(), float("nan")
+    gradient = torch.cat([p.grad.reshape(-1) for p in params])
+    moment = torch.cat([m.reshape(-1) for m in moments_before])
+    return step.item(), F.cosine_similarity(gradient, moment, dim=0).item()
+
+
+def mean_pairwise_distance(modules: list[nn.Module]) -> float:
+    """The mean L2 distance between the flattened parameters of every pair of the modules."""
+    flat = torch.stack([torch.cat([p.flatten() for p in module.parameters()]) for module in modules])
+    return torch.pdist(flat).mean().item()
+
+
+def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str]:
+    for name, module in named_modules:
+        for param in module.parameters():
+            if not torch.isfinite(param).all():
+                return name
+    return None
 
 
 # 3: a SHA-256 of the contents; 2: per-episode elapsed seconds, the policy-evolution count (and MADDPG-PS's share counts)
@@ -983,7 +990,6 @@ MINIMUMS = {"seed": 0, "max_cycles": 1, "total_episodes": 1, "batch_size": 1, "b
             "hidden_dim": 1, "logit_reg": 0, "torch_threads": 1, "print_every": 1, "log_every": 1, "checkpoint_every": 0,
             "eval_episodes": 1, "share_every": 1, "share_every_end": 1}
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
-EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
 def validate_args(args: Args) -> None:
