@@ -180,7 +180,11 @@ class Args:
     alpha: float = 0.95
     """soft sharing factor: theta_k <- alpha theta_i + (1 - alpha) theta_k (paper V.A.2: 0.95; I1)"""
     share_nets: tuple[Literal["actor", "critic", "target_actor", "target_critic"], ...] = (
-        "actor", "critic", "target_actor", "target_critic")
+        "actor",
+        "critic",
+        "target_actor",
+        "target_critic",
+    )
     """the networks that are shared (paper IV: all four; its future work (1): only some; I2)"""
     share_schedule: Literal["linear", "constant"] = "linear"
     """how the share interval changes: from --share-every to --share-every-end (paper V.A.2; I4)"""
@@ -220,9 +224,7 @@ def mlp(in_dim: int, out_dim: int, hidden_dim: int) -> nn.Sequential:
     """openai/maddpg's mlp_model: two ReLU hidden layers, linear output, Glorot-uniform weights
     and zero biases (TF's fully_connected defaults)."""
     net = nn.Sequential(
-        nn.Linear(in_dim, hidden_dim), nn.ReLU(),
-        nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
-        nn.Linear(hidden_dim, out_dim),
+        nn.Linear(in_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, out_dim)
     )
     for layer in net:
         if isinstance(layer, nn.Linear):
@@ -284,13 +286,13 @@ def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 def actor_loss(q: torch.Tensor, logits: torch.Tensor, logit_reg: float) -> torch.Tensor:
     """[L13] -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + logit_reg * mean(logits^2) (openai/maddpg)."""
-    return -q.mean() + logit_reg * (logits ** 2).mean()
+    return -q.mean() + logit_reg * (logits**2).mean()
 
 
 def replace_agent_action(joint_actions: torch.Tensor, agent_slice: slice, action: torch.Tensor) -> torch.Tensor:
     """[L13] a_1..mu_i(o_i)..a_N: agent i's columns replaced by its policy's action (which carries
     the gradient), every other agent's action as sampled from the buffer."""
-    return torch.cat([joint_actions[:, :agent_slice.start], action, joint_actions[:, agent_slice.stop:]], dim=-1)
+    return torch.cat([joint_actions[:, : agent_slice.start], action, joint_actions[:, agent_slice.stop :]], dim=-1)
 
 
 @torch.no_grad()
@@ -318,7 +320,9 @@ def resolve_ps_classes(ps_classes: Optional[list[str]], classes: dict[str, list[
         return []
     for name in ps_classes:
         if name not in classes:
-            raise ConfigError(f"--ps-classes {name} is not a class of {env_id}; its classes are: {', '.join(classes)} (or none)")
+            raise ConfigError(
+                f"--ps-classes {name} is not a class of {env_id}; its classes are: {', '.join(classes)} (or none)"
+            )
     return [name for name in classes if name in ps_classes]
 
 
@@ -342,8 +346,9 @@ def shares_due(steps_since_last_share: Optional[int], carried_steps: int, interv
     return credit // interval, credit % interval
 
 
-def aligned_critic_columns(n_inputs: int, obs_slices: list[slice], action_slices: list[slice],
-                           sender: int, receiver: int) -> torch.Tensor:
+def aligned_critic_columns(
+    n_inputs: int, obs_slices: list[slice], action_slices: list[slice], sender: int, receiver: int
+) -> torch.Tensor:
     """I8, --critic-slots aligned: the order of a critic's input columns that makes the sender's
     first layer read the receiver's slot where it read its own. The joint input is every agent's
     observation, then every action; the sender's and the receiver's observation blocks trade
@@ -352,10 +357,10 @@ def aligned_critic_columns(n_inputs: int, obs_slices: list[slice], action_slices
     columns = torch.arange(n_inputs)
     n_obs = obs_slices[-1].stop
     for slices, offset in ((obs_slices, 0), (action_slices, n_obs)):
-        mine = columns[offset + slices[sender].start:offset + slices[sender].stop].clone()
-        theirs = columns[offset + slices[receiver].start:offset + slices[receiver].stop].clone()
-        columns[offset + slices[sender].start:offset + slices[sender].stop] = theirs
-        columns[offset + slices[receiver].start:offset + slices[receiver].stop] = mine
+        mine = columns[offset + slices[sender].start : offset + slices[sender].stop].clone()
+        theirs = columns[offset + slices[receiver].start : offset + slices[receiver].stop].clone()
+        columns[offset + slices[sender].start : offset + slices[sender].stop] = theirs
+        columns[offset + slices[receiver].start : offset + slices[receiver].stop] = mine
     return columns
 
 
@@ -376,6 +381,7 @@ class ShareSchedule:
     """[Alg1 L8] and [Alg1 L12]: which classes share, and when. At a policy evolution it says how
     many shares fall due for a class (shares_due, share_interval), records the shares done, and its
     state goes into the checkpoint (state_dict), so that a resumed run shares when an uninterrupted one would."""
+
     classes: dict[str, list[int]]  # every class: its agents' indices
     sharing: list[str]  # the classes that share (--ps-classes)
     rng: np.random.Generator  # I5: the draws of [Alg1 L8] and the sharing noise, a stream of their own
@@ -389,9 +395,19 @@ class ShareSchedule:
     seconds: float = 0.0  # time spent sharing, part of the policy evolutions'
 
     @classmethod
-    def start(cls, args: "Args", classes: dict[str, list[int]], sharing: list[str], rng: np.random.Generator) -> "ShareSchedule":
-        return cls(classes, sharing, rng, args.share_every, args.share_every_end, args.share_schedule,
-                   args.share_schedule_fraction * args.total_episodes, shares={c: 0 for c in sharing if len(classes[c]) > 1})
+    def start(
+        cls, args: "Args", classes: dict[str, list[int]], sharing: list[str], rng: np.random.Generator
+    ) -> "ShareSchedule":
+        return cls(
+            classes,
+            sharing,
+            rng,
+            args.share_every,
+            args.share_every_end,
+            args.share_schedule,
+            args.share_schedule_fraction * args.total_episodes,
+            shares={c: 0 for c in sharing if len(classes[c]) > 1},
+        )
 
     def interval(self, episode: int) -> int:
         """[Alg1 L12] I4: the share interval after `episode` training episodes."""
@@ -408,8 +424,13 @@ class ShareSchedule:
         self.seconds += seconds
 
     def state_dict(self) -> dict[str, Any]:
-        return {"sharing_seconds": self.seconds, "schedule_episodes": self.episodes, "last_share_step": self.last_share_step,
-                "share_credit": self.share_credit, "shares": self.shares}
+        return {
+            "sharing_seconds": self.seconds,
+            "schedule_episodes": self.episodes,
+            "last_share_step": self.last_share_step,
+            "share_credit": self.share_credit,
+            "shares": self.shares,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         # a larger --total-episodes on resume does not stretch the schedule
@@ -418,10 +439,17 @@ class ShareSchedule:
 
 
 @torch.no_grad()
-def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int], source: int,
-                        share_nets: tuple[str, ...], alpha: float, noise_std: float, rng: np.random.Generator,
-                        critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
-                        optimizers: Optional[dict[str, list[torch.optim.Optimizer]]] = None) -> None:
+def share_within_class_(
+    networks: dict[str, list[nn.Module]],
+    indices: list[int],
+    source: int,
+    share_nets: tuple[str, ...],
+    alpha: float,
+    noise_std: float,
+    rng: np.random.Generator,
+    critic_columns: Optional[Callable[[int, int], torch.Tensor]] = None,
+    optimizers: Optional[dict[str, list[torch.optim.Optimizer]]] = None,
+) -> None:
     """[Alg1 L13]-[Alg1 L15] Soft sharing from the updated agent i to every other agent k of its
     class: theta_k <- alpha * theta_i + (1 - alpha) * theta_k (I1), for each network in share_nets
     (I2). With noise_std > 0 what is transmitted is theta_i + eps, eps ~ N(0, noise_std^2) drawn
@@ -442,15 +470,22 @@ def share_within_class_(networks: dict[str, list[nn.Module]], indices: list[int]
                 sending = [sending[0][:, columns], *sending[1:]]  # the first Linear's weight
             for received, sent in zip(receiving, sending):
                 if noise_std > 0:
-                    sent = sent + torch.from_numpy(rng.standard_normal(sent.shape, dtype=np.float32) * noise_std).to(sent.device)
+                    sent = sent + torch.from_numpy(rng.standard_normal(sent.shape, dtype=np.float32) * noise_std).to(
+                        sent.device
+                    )
                 # received <- received + alpha * (sent - received): at alpha 1 an exact copy, at 0 no change
                 received.lerp_(sent, alpha)
 
 
 @torch.no_grad()
-def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[torch.Tensor],
-                        sender: torch.optim.Optimizer, sender_params: list[torch.Tensor], alpha: float,
-                        first_columns: Optional[torch.Tensor]) -> None:
+def share_adam_moments_(
+    receiver: torch.optim.Optimizer,
+    receiver_params: list[torch.Tensor],
+    sender: torch.optim.Optimizer,
+    sender_params: list[torch.Tensor],
+    alpha: float,
+    first_columns: Optional[torch.Tensor],
+) -> None:
     """I6, --share-optimizer-state: the receiver's Adam moments of each parameter move toward the
     sender's like the parameter itself, and the receiver takes the sender's step count. A receiver
     that never stepped starts from the sender's state."""
@@ -459,8 +494,10 @@ def share_adam_moments_(receiver: torch.optim.Optimizer, receiver_params: list[t
             continue
         state_i = dict(sender.state[param_i])
         if position == 0 and first_columns is not None:
-            state_i["exp_avg"], state_i["exp_avg_sq"] = (state_i["exp_avg"][:, first_columns],
-                                                         state_i["exp_avg_sq"][:, first_columns])
+            state_i["exp_avg"], state_i["exp_avg_sq"] = (
+                state_i["exp_avg"][:, first_columns],
+                state_i["exp_avg_sq"][:, first_columns],
+            )
         if param_k not in receiver.state:
             receiver.state[param_k] = {key: value.clone() for key, value in state_i.items()}
             continue
@@ -479,14 +516,20 @@ def actors_to_numpy(actors: list[Actor]) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per layer: weights (k, in, out) and biases (k, 1, out) of k same-shaped actors."""
     per_actor = [[m for m in actor.net if isinstance(m, nn.Linear)] for actor in actors]
     return [
-        (np.stack([layers[depth].weight.detach().cpu().numpy().T for layers in per_actor]),
-         np.stack([layers[depth].bias.detach().cpu().numpy()[None, :] for layers in per_actor]))
+        (
+            np.stack([layers[depth].weight.detach().cpu().numpy().T for layers in per_actor]),
+            np.stack([layers[depth].bias.detach().cpu().numpy()[None, :] for layers in per_actor]),
+        )
         for depth in range(len(per_actor[0]))
     ]
 
 
-def act_numpy(weights: list[tuple[np.ndarray, np.ndarray]], obs: np.ndarray, action_parts: tuple[int, ...],
-              rng: Optional[np.random.Generator]) -> np.ndarray:
+def act_numpy(
+    weights: list[tuple[np.ndarray, np.ndarray]],
+    obs: np.ndarray,
+    action_parts: tuple[int, ...],
+    rng: Optional[np.random.Generator],
+) -> np.ndarray:
     """[L5] gumbel_softmax_sample in numpy for k agents of one class, one observation each:
     obs (k, obs_dim) -> actions (k, action_dim). rng=None gives the noise-free softmax(logits)."""
     hidden = obs[:, None, :]
@@ -502,18 +545,24 @@ def act_numpy(weights: list[tuple[np.ndarray, np.ndarray]], obs: np.ndarray, act
         return actions / actions.sum(axis=1, keepdims=True)
     start = 0
     for size in action_parts:  # one softmax per part
-        part = np.exp(logits[:, start:start + size] - logits[:, start:start + size].max(axis=1, keepdims=True))
-        actions[:, start:start + size] = part / part.sum(axis=1, keepdims=True)
+        part = np.exp(logits[:, start : start + size] - logits[:, start : start + size].max(axis=1, keepdims=True))
+        actions[:, start : start + size] = part / part.sum(axis=1, keepdims=True)
         start += size
     return actions
 
 
-def act_joint(class_weights: list[list[tuple[np.ndarray, np.ndarray]]], joint_obs: np.ndarray,
-              class_layouts: list[tuple[slice, int, tuple[int, ...]]], rng: Optional[np.random.Generator]) -> np.ndarray:
+def act_joint(
+    class_weights: list[list[tuple[np.ndarray, np.ndarray]]],
+    joint_obs: np.ndarray,
+    class_layouts: list[tuple[slice, int, tuple[int, ...]]],
+    rng: Optional[np.random.Generator],
+) -> np.ndarray:
     """[L5] Every agent's action, concatenated in agent order (mpe2 lists a class's agents together).
     class_layouts: per class, the slice of the joint observation, the agent count, the action parts."""
-    actions = [act_numpy(weights, joint_obs[span].reshape(count, -1), parts, rng).reshape(-1)
-               for weights, (span, count, parts) in zip(class_weights, class_layouts)]
+    actions = [
+        act_numpy(weights, joint_obs[span].reshape(count, -1), parts, rng).reshape(-1)
+        for weights, (span, count, parts) in zip(class_weights, class_layouts)
+    ]
     return actions[0] if len(actions) == 1 else np.concatenate(actions)
 
 
@@ -557,20 +606,24 @@ class ReplayBuffer:
         """[L10] Uniform with replacement, like openai/maddpg's make_index. Returns (obs, actions,
         rewards, next_obs, terminated), column views of one gathered (batch_size, width) tensor."""
         index = rng.integers(0, self.size, size=batch_size)
-        batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(device)  # np.take: faster than rows[index] (docs/speed.md)
+        batch = torch.from_numpy(np.take(self.rows, index, axis=0)).to(
+            device
+        )  # np.take: faster than rows[index] (docs/speed.md)
         return tuple(batch[:, columns] for columns in self.columns)
 
     def state_dict(self) -> dict[str, Any]:
         # The filled rows where they are, with the write position: a restored buffer draws the
         # same minibatches from the same generator state, also after it has wrapped around.
-        arrays = {name: torch.from_numpy(view[:self.size].copy()) for name, view in zip(self.FIELDS, self.views())}
+        arrays = {name: torch.from_numpy(view[: self.size].copy()) for name, view in zip(self.FIELDS, self.views())}
         return {"capacity": self.capacity, "size": self.size, "pos": self.pos, **arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
-            raise ConfigError(f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}")
+            raise ConfigError(
+                f"the checkpoint's buffer holds {state['capacity']} transitions, --buffer-size is {self.capacity}"
+            )
         for name, view in zip(self.FIELDS, self.views()):
-            view[:state["size"]] = state[name].numpy()
+            view[: state["size"]] = state[name].numpy()
         self.size, self.pos = state["size"], state["pos"]
 
 
@@ -579,6 +632,7 @@ class ReplayBuffer:
 class Agents:
     """Every agent's four networks and two Adam optimizers (index i: agent i), and the joint layout:
     where each agent's observation and action sit in a joint row, and its action's parts."""
+
     actors: list[Actor]
     critics: list[Critic]
     target_actors: list[Actor]
@@ -591,15 +645,25 @@ class Agents:
 
     def networks(self) -> dict[str, list[nn.Module]]:
         """The networks by their checkpoint's names (for the bookkeeping)."""
-        return {"actor": self.actors, "critic": self.critics, "target_actor": self.target_actors,
-                "target_critic": self.target_critics}
+        return {
+            "actor": self.actors,
+            "critic": self.critics,
+            "target_actor": self.target_actors,
+            "target_critic": self.target_critics,
+        }
 
     def optimizers(self) -> dict[str, list[torch.optim.Optimizer]]:
         return {"actor": self.actor_optimizers, "critic": self.critic_optimizers}
 
 
-def make_agents(obs_dims: list[int], action_dims: list[int], action_parts: list[tuple[int, ...]], hidden_dim: int,
-                learning_rate: float, device: torch.device) -> Agents:
+def make_agents(
+    obs_dims: list[int],
+    action_dims: list[int],
+    action_parts: list[tuple[int, ...]],
+    hidden_dim: int,
+    learning_rate: float,
+    device: torch.device,
+) -> Agents:
     """Every network with its own random initialization: openai/maddpg does not copy the online
     weights into the targets at the start."""
     n_agents = len(obs_dims)
@@ -612,8 +676,17 @@ def make_agents(obs_dims: list[int], action_dims: list[int], action_parts: list[
     # fused=True: the same Adam in one kernel per step instead of a dozen (docs/speed.md)
     actor_optimizers = [torch.optim.Adam(a.parameters(), lr=learning_rate, fused=True) for a in actors]
     critic_optimizers = [torch.optim.Adam(c.parameters(), lr=learning_rate, fused=True) for c in critics]
-    return Agents(actors, critics, target_actors, target_critics, actor_optimizers, critic_optimizers,
-                  slices_of(obs_dims), slices_of(action_dims), action_parts)
+    return Agents(
+        actors,
+        critics,
+        target_actors,
+        target_critics,
+        actor_optimizers,
+        critic_optimizers,
+        slices_of(obs_dims),
+        slices_of(action_dims),
+        action_parts,
+    )
 
 
 # ---------------------------------------------------------------------------- one agent's update
@@ -630,12 +703,12 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: 
 
     # [L11] a'_k = Gumbel-Softmax sample of target actor k (openai/maddpg samples, with fresh noise)
     with torch.no_grad():
-        next_actions = torch.cat([
-            gumbel_softmax_sample(target_actors[k](next_obs[:, obs_slices[k]]), action_parts[k])
-            for k in range(n_agents)
-        ], dim=-1)
+        next_actions = torch.cat(
+            [gumbel_softmax_sample(target_actors[k](next_obs[:, obs_slices[k]]), action_parts[k]) for k in range(n_agents)],
+            dim=-1,
+        )
         next_q = target_critics[i](next_obs, next_actions)
-        y = critic_target(rewards[:, i:i + 1], next_q, terminated, args.gamma)
+        y = critic_target(rewards[:, i : i + 1], next_q, terminated, args.gamma)
 
     # [L12] critic step
     q = critics[i](obs, actions)
@@ -663,9 +736,16 @@ def update_agent(i: int, batch: tuple[torch.Tensor, ...], agents: Agents, args: 
 
 
 # ---------------------------------------------------------------------------- the policy evolution
-def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.random.Generator, args: Args,
-                     device: torch.device, schedule: ShareSchedule, global_step: int,
-                     episode: int) -> dict[int, tuple[float, float, float]]:
+def policy_evolution(
+    buffer: ReplayBuffer,
+    agents: Agents,
+    minibatch_rng: np.random.Generator,
+    args: Args,
+    device: torch.device,
+    schedule: ShareSchedule,
+    global_step: int,
+    episode: int,
+) -> dict[int, tuple[float, float, float]]:
     """[Alg1 L7]-[Alg1 L16] One policy evolution of MADDPG-PS, at `global_step` after `episode`
     episodes. Per class: one agent drawn [Alg1 L8] and updated on its own minibatch and reward
     [Alg1 L9]-[Alg1 L11], then the shares that fall due from it to its classmates [Alg1 L12]-[Alg1 L15],
@@ -673,8 +753,12 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
     order. Returns {agent: (critic loss, actor loss, mean Q)} for the updated agents."""
     interval = schedule.interval(episode)  # [Alg1 L12] I4
     # I8: the columns a shared critic is sent with where the class's critics are aligned (I9: auto, per class)
-    aligned_columns = functools.partial(aligned_critic_columns, agents.obs_slices[-1].stop + agents.action_slices[-1].stop,
-                                        agents.obs_slices, agents.action_slices)
+    aligned_columns = functools.partial(
+        aligned_critic_columns,
+        agents.obs_slices[-1].stop + agents.action_slices[-1].stop,
+        agents.obs_slices,
+        agents.action_slices,
+    )
     losses = {}
     for class_name, indices in schedule.classes.items():  # [Alg1 L7]
         sharing = class_name in schedule.sharing
@@ -693,8 +777,17 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
             share_start = time.perf_counter()
             networks, optimizers = agents.networks(), agents.optimizers() if args.share_optimizer_state else None
             for _ in range(due):
-                share_within_class_(networks, indices, updated[0], args.share_nets, args.alpha, args.share_noise,
-                                    schedule.rng, critic_columns, optimizers)  # [Alg1 L13]-[Alg1 L15]
+                share_within_class_(
+                    networks,
+                    indices,
+                    updated[0],
+                    args.share_nets,
+                    args.alpha,
+                    args.share_noise,
+                    schedule.rng,
+                    critic_columns,
+                    optimizers,
+                )  # [Alg1 L13]-[Alg1 L15]
             schedule.record(class_name, global_step, carried, due, time.perf_counter() - share_start)
     return losses
 
@@ -702,9 +795,18 @@ def policy_evolution(buffer: ReplayBuffer, agents: Agents, minibatch_rng: np.ran
 EVALUATION_SEED_OFFSET = 10_000  # the final evaluation's episodes are not the first training episodes
 
 
-def evaluate(env: Any, actors: list[Actor], specs: list[mpe_utils.AgentSpec], episodes: int, seed: int,
-             env_id: str, max_cycles: int, frames: Optional[list[np.ndarray]] = None,
-             reward: str = "env", id_features: Optional[list[np.ndarray]] = None) -> dict[str, Any]:
+def evaluate(
+    env: Any,
+    actors: list[Actor],
+    specs: list[mpe_utils.AgentSpec],
+    episodes: int,
+    seed: int,
+    env_id: str,
+    max_cycles: int,
+    frames: Optional[list[np.ndarray]] = None,
+    reward: str = "env",
+    id_features: Optional[list[np.ndarray]] = None,
+) -> dict[str, Any]:
     """DEVIATION D5 (openai/maddpg has no evaluation): noise-free episodes, each agent playing
     softmax(logits) per action part, without Gumbel noise.
     env must be built with benchmark_data=True where the scenario has task metrics."""
@@ -756,8 +858,9 @@ def agent_id_features(classes: dict[str, list[int]], n_agents: int) -> list[np.n
     return features
 
 
-def observed_specs(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]],
-                   agent_id: bool) -> tuple[list[mpe_utils.AgentSpec], Optional[list[np.ndarray]]]:
+def observed_specs(
+    specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]], agent_id: bool
+) -> tuple[list[mpe_utils.AgentSpec], Optional[list[np.ndarray]]]:
     """DEVIATION D7 (--agent-id): the networks see every observation with its one-hot appended, so
     each observation grows by its class's size; without the flag, the specs as they are."""
     if not agent_id:
@@ -766,7 +869,9 @@ def observed_specs(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int
     return [replace(spec, obs_dim=spec.obs_dim + len(feature)) for spec, feature in zip(specs, features)], features
 
 
-def joint_observation(obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]) -> np.ndarray:
+def joint_observation(
+    obs_dict: dict[str, np.ndarray], names: list[str], id_features: Optional[list[np.ndarray]]
+) -> np.ndarray:
     """Every agent's observation, concatenated in agent order (with its one-hot under --agent-id)."""
     if id_features is None:
         return np.concatenate([obs_dict[name] for name in names])
@@ -788,22 +893,29 @@ def slices_of(sizes: list[int]) -> list[slice]:
     return [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(sizes))]
 
 
-def class_layouts_of(specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]) -> list[tuple[slice, int, tuple[int, ...]]]:
+def class_layouts_of(
+    specs: list[mpe_utils.AgentSpec], classes: dict[str, list[int]]
+) -> list[tuple[slice, int, tuple[int, ...]]]:
     """For act_joint: per class, its slice of the joint observation, its agent count, its action parts."""
     offsets = np.cumsum([0] + [spec.obs_dim for spec in specs])
-    return [(slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
-            for idx in classes.values()]
+    return [
+        (slice(int(offsets[idx[0]]), int(offsets[idx[-1] + 1])), len(idx), specs[idx[0]].action_parts)
+        for idx in classes.values()
+    ]
 
 
-def env_actions(joint_action: np.ndarray, names: list[str], action_slices: list[slice],
-                global_step: Optional[int] = None) -> dict[str, np.ndarray]:
+def env_actions(
+    joint_action: np.ndarray, names: list[str], action_slices: list[slice], global_step: Optional[int] = None
+) -> dict[str, np.ndarray]:
     """[L6] The joint action as the env takes it, one array per agent. NonFiniteError naming the
     first agent whose action is NaN: finite but huge parameters (4e30 after --share-noise 1e30)
     overflow in the softmax, and the env would stop with a traceback instead."""
     actions = {name: joint_action[action_slices[i]] for i, name in enumerate(names)}
     if not np.isfinite(joint_action).all():
         bad = next(name for name in names if not np.isfinite(actions[name]).all())
-        raise NonFiniteError(f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else ""))
+        raise NonFiniteError(
+            f"non-finite action of agent {bad}" + (f" at env step {global_step}" if global_step is not None else "")
+        )
     return actions
 
 
@@ -854,21 +966,28 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
     buffer = ReplayBuffer(args.buffer_size, obs_dims, action_dims)
     # DEVIATION D4: numpy generators instead of TF's and Python's `random`; the same draws in law
     # (uniform noise for the Gumbel samples; minibatch indices uniform with replacement)
-    rngs = {"action": np.random.default_rng([args.seed, 0]),  # exploration noise [L2]
-            "minibatch": np.random.default_rng([args.seed, 1]),  # minibatch indices [L10]
-            # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the
-            # rest of the run's randomness does not depend on them
-            "share": np.random.default_rng([args.seed, 2])}
+    rngs = {
+        "action": np.random.default_rng([args.seed, 0]),  # exploration noise [L2]
+        "minibatch": np.random.default_rng([args.seed, 1]),  # minibatch indices [L10]
+        # I5: the draws of [Alg1 L8] (and the sharing noise) have their own stream, so that the
+        # rest of the run's randomness does not depend on them
+        "share": np.random.default_rng([args.seed, 2]),
+    }
     schedule = ShareSchedule.start(args, classes, sharing_classes, rngs["share"])
     stop = StopRequest()  # from here on a signal stops the run after an episode, with its checkpoint
     run = Run(args, checkpoint, env, env_config, names, classes, networks, optimizers, buffer, rngs, schedule)
-    print(f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
-          + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
-          + f"; sharing: {', '.join(sharing_classes) or 'no class'}"
-          + "".join(f" ({c}: critics {class_critic_slots(args.critic_slots, args.env, args.reward, c)}, I9)"
-                    for c in sharing_classes if args.critic_slots == "auto")
-          + f"; {args.total_episodes} episodes; run directory {run.run_dir}",
-          flush=True)
+    print(
+        f"{ALGORITHM} on {args.env}: {n_agents} agents in classes "
+        + ", ".join(f"{c} x{len(idx)}" for c, idx in classes.items())
+        + f"; sharing: {', '.join(sharing_classes) or 'no class'}"
+        + "".join(
+            f" ({c}: critics {class_critic_slots(args.critic_slots, args.env, args.reward, c)}, I9)"
+            for c in sharing_classes
+            if args.critic_slots == "auto"
+        )
+        + f"; {args.total_episodes} episodes; run directory {run.run_dir}",
+        flush=True,
+    )
     class_layouts = class_layouts_of(specs, classes)
     acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
     obs_dict = reset_env(env, args, checkpoint)  # [L3]
@@ -882,7 +1001,8 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
                 joint_action = act_joint(acting_weights, obs, class_layouts, rngs["action"])
                 # [L6] [Alg1 L5]
                 next_obs_dict, reward_dict, terminations, truncations, infos = env.step(
-                    env_actions(joint_action, names, agents.action_slices, run.global_step))
+                    env_actions(joint_action, names, agents.action_slices, run.global_step)
+                )
                 next_obs = joint_observation(next_obs_dict, names, id_features)
                 rewards = received_rewards(reward_dict, names, args.reward, args.env, env)
                 # DEVIATION D3: a real termination is stored and not bootstrapped (openai/maddpg's
@@ -898,8 +1018,9 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
                     distances_before = run.distances(sharing_classes) if run.log_due() else {}
                     before = run.optimizer_snapshot()  # at log steps only: a diagnostic
                     update_start = time.perf_counter()
-                    losses = policy_evolution(buffer, agents, rngs["minibatch"], args, device, schedule, run.global_step,
-                                              run.episode)  # [Alg1 L7]-[Alg1 L16]
+                    losses = policy_evolution(
+                        buffer, agents, rngs["minibatch"], args, device, schedule, run.global_step, run.episode
+                    )  # [Alg1 L7]-[Alg1 L16]
                     acting_weights = [actors_to_numpy([agents.actors[i] for i in idx]) for idx in classes.values()]
                     run.policy_evolution_seconds += time.perf_counter() - update_start
                     run.policy_evolutions += 1
@@ -945,8 +1066,9 @@ def guard(function: Callable[..., Any], *arguments: Any) -> Any:
 # The diagnostics that the logs report (optimizer steps and moments, the sharing classes' spread,
 # the first non-finite network); none of them changes a number.
 @torch.no_grad()
-def step_and_moment_cosine(network: nn.Module, params_before: list[torch.Tensor],
-                           moments_before: list[Optional[torch.Tensor]]) -> tuple[float, float]:
+def step_and_moment_cosine(
+    network: nn.Module, params_before: list[torch.Tensor], moments_before: list[Optional[torch.Tensor]]
+) -> tuple[float, float]:
     """After a network's optimizer step: the L2 size of the step, and the cosine between Adam's first
     moment before the step and the gradient the step applied (still in .grad); NaN before the
     network's first step, which has no moment yet."""
@@ -977,23 +1099,72 @@ def first_non_finite(named_modules: list[tuple[str, nn.Module]]) -> Optional[str
 CHECKPOINT_FORMAT = 3
 # Flags a resumed run may change; every other flag must match the checkpoint's value.
 RESUME_OVERRIDABLE = {
-    "total_episodes", "print_every", "log_every", "checkpoint_every", "checkpoint_buffer",
-    "resume", "cuda", "torch_threads", "track", "save_model", "capture_video", "eval_episodes", "env_backend",
+    "total_episodes",
+    "print_every",
+    "log_every",
+    "checkpoint_every",
+    "checkpoint_buffer",
+    "resume",
+    "cuda",
+    "torch_threads",
+    "track",
+    "save_model",
+    "capture_video",
+    "eval_episodes",
+    "env_backend",
 }
 # Flags that make no sense with --evaluate: the run's bookkeeping and the algorithm's training settings
-TRAINING_ONLY = {"resume", "checkpoint_every", "checkpoint_buffer", "save_model", "track", "total_episodes",
-                 "learning_rate", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "train_every",
-                 "grad_clip", "logit_reg", "ps_classes", "share_every", "alpha", "share_nets", "share_schedule",
-                 "share_every_end", "share_schedule_fraction", "share_noise", "critic_slots", "share_optimizer_state"}
+TRAINING_ONLY = {
+    "resume",
+    "checkpoint_every",
+    "checkpoint_buffer",
+    "save_model",
+    "track",
+    "total_episodes",
+    "learning_rate",
+    "gamma",
+    "tau",
+    "batch_size",
+    "buffer_size",
+    "learning_starts",
+    "train_every",
+    "grad_clip",
+    "logit_reg",
+    "ps_classes",
+    "share_every",
+    "alpha",
+    "share_nets",
+    "share_schedule",
+    "share_every_end",
+    "share_schedule_fraction",
+    "share_noise",
+    "critic_slots",
+    "share_optimizer_state",
+}
 # The integer flags' least values
-MINIMUMS = {"seed": 0, "max_cycles": 1, "total_episodes": 1, "batch_size": 1, "buffer_size": 1, "train_every": 1,
-            "hidden_dim": 1, "logit_reg": 0, "torch_threads": 1, "print_every": 1, "log_every": 1, "checkpoint_every": 0,
-            "eval_episodes": 1, "share_every": 1, "share_every_end": 1}
+MINIMUMS = {
+    "seed": 0,
+    "max_cycles": 1,
+    "total_episodes": 1,
+    "batch_size": 1,
+    "buffer_size": 1,
+    "train_every": 1,
+    "hidden_dim": 1,
+    "logit_reg": 0,
+    "torch_threads": 1,
+    "print_every": 1,
+    "log_every": 1,
+    "checkpoint_every": 0,
+    "eval_episodes": 1,
+    "share_every": 1,
+    "share_every_end": 1,
+}
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
 
 
 def validate_args(args: Args) -> None:
     """One ConfigError naming the first bad value and its valid range."""
+
     def need(ok: bool, message: str) -> None:
         if not ok:
             raise ConfigError(message)
@@ -1011,30 +1182,41 @@ def validate_args(args: Args) -> None:
     need(utf8(args.output_dir), f"--output-dir is not valid UTF-8 ({args.output_dir!r}), which TensorBoard's writer needs")
     name, size = args.exp_name, len(args.exp_name.encode("utf-8", "surrogatepass"))
     shown = repr(name if len(name) <= 60 else name[:60] + "...")
-    for bad, problem in ((not utf8(name), f"is not valid UTF-8 ({name!r})"),
-                         (not 1 <= size <= EXP_NAME_MAX_BYTES,
-                          f"must be 1 to {EXP_NAME_MAX_BYTES} bytes long, got {size}: {shown}"),
-                         ("/" in name or "\\" in name or os.sep in name, f"must not contain a path separator, got {shown}"),
-                         (".." in name, f"must not contain '..', got {shown}"),
-                         (not name.isprintable(), f"must be printable, got {shown}")):
+    for bad, problem in (
+        (not utf8(name), f"is not valid UTF-8 ({name!r})"),
+        (not 1 <= size <= EXP_NAME_MAX_BYTES, f"must be 1 to {EXP_NAME_MAX_BYTES} bytes long, got {size}: {shown}"),
+        ("/" in name or "\\" in name or os.sep in name, f"must not contain a path separator, got {shown}"),
+        (".." in name, f"must not contain '..', got {shown}"),
+        (not name.isprintable(), f"must be printable, got {shown}"),
+    ):
         need(not bad, f"--exp-name {problem}; it names one folder inside --output-dir (e.g. my_run-2)")
     for field, minimum in MINIMUMS.items():
         need(getattr(args, field) >= minimum, f"{mpe_utils.flag_name(field)} must be >= {minimum}, got {getattr(args, field)}")
-    need(np.isfinite(args.learning_rate) and args.learning_rate > 0,
-         f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
+    need(
+        np.isfinite(args.learning_rate) and args.learning_rate > 0,
+        f"--learning-rate must be a finite number > 0, got {args.learning_rate}",
+    )
     need(0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
     need(0.0 < args.tau <= 1.0, f"--tau must be in (0, 1], got {args.tau}")
-    need(1 <= args.learning_starts <= args.buffer_size,
-         f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}")
+    need(
+        1 <= args.learning_starts <= args.buffer_size,
+        f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}",
+    )
     need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
     need(0.0 <= args.alpha <= 1.0, f"--alpha must be in [0, 1], got {args.alpha}")
-    need(len(args.share_nets) >= 1 and len(set(args.share_nets)) == len(args.share_nets),
-         f"--share-nets takes distinct names among {', '.join(SHARE_NETS)}, got {' '.join(args.share_nets) or 'none'}")
-    need(0.0 < args.share_schedule_fraction <= 1.0,
-         f"--share-schedule-fraction must be in (0, 1], got {args.share_schedule_fraction}")
+    need(
+        len(args.share_nets) >= 1 and len(set(args.share_nets)) == len(args.share_nets),
+        f"--share-nets takes distinct names among {', '.join(SHARE_NETS)}, got {' '.join(args.share_nets) or 'none'}",
+    )
+    need(
+        0.0 < args.share_schedule_fraction <= 1.0,
+        f"--share-schedule-fraction must be in (0, 1], got {args.share_schedule_fraction}",
+    )
     for field in ("share_every_end", "share_schedule_fraction") if args.share_schedule == "constant" else []:
-        need(getattr(args, field) == getattr(defaults, field),
-             f"{mpe_utils.flag_name(field)} does not apply to --share-schedule constant")
+        need(
+            getattr(args, field) == getattr(defaults, field),
+            f"{mpe_utils.flag_name(field)} does not apply to --share-schedule constant",
+        )
     need(np.isfinite(args.share_noise) and args.share_noise >= 0, f"--share-noise must be >= 0, got {args.share_noise}")
     need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
     need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
@@ -1046,14 +1228,17 @@ def validate_args(args: Args) -> None:
         need(importlib.util.find_spec("wandb") is not None, "--track needs wandb, which is not installed (pip install wandb)")
 
 
-def check_finite(losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str],
-                 global_step: int) -> None:
+def check_finite(
+    losses: dict[int, tuple[float, ...]], networks: dict[str, list[nn.Module]], names: list[str], global_step: int
+) -> None:
     """NonFiniteError naming the first agent whose loss is NaN or infinite, and its bad network."""
     bad_agents = [i for i, values in losses.items() if not np.isfinite(values).all()]
     if bad_agents:
         bad_net = first_non_finite([(kind, nets[bad_agents[0]]) for kind, nets in networks.items()])
-        raise NonFiniteError(f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
-                             f"of agent {names[bad_agents[0]]} at env step {global_step}")
+        raise NonFiniteError(
+            f"non-finite {'parameters in the ' + bad_net if bad_net else 'loss'} "
+            f"of agent {names[bad_agents[0]]} at env step {global_step}"
+        )
 
 
 # Portable numerics (--numerics portable; docs/running.md, "Reproducibility"): the same floats on
@@ -1084,8 +1269,11 @@ def cpu_identity() -> dict[str, str]:
                 fields_seen.setdefault(key.strip(), value.strip())
     except OSError:
         pass
-    return {"vendor": fields_seen.get("vendor_id") or "unknown",
-            "model": fields_seen.get("model name") or platform.processor() or "unknown", "machine": platform.machine()}
+    return {
+        "vendor": fields_seen.get("vendor_id") or "unknown",
+        "model": fields_seen.get("model name") or platform.processor() or "unknown",
+        "machine": platform.machine(),
+    }
 
 
 def cpu_has_avx2() -> bool:
@@ -1118,15 +1306,24 @@ def enter_numerics(wanted: dict[str, Optional[str]], why: str) -> None:
     for name, value in wanted.items():
         if in_force[name] is not None and in_force[name] != value:
             need = f"{name}={value}" if value is not None else f"{name} unset"
-            raise ConfigError(f"{name}={in_force[name]} is set in the environment, but {why} needs {need}: "
-                              f"change it, so that the run computes the floats it should")
+            raise ConfigError(
+                f"{name}={in_force[name]} is set in the environment, but {why} needs {need}: "
+                f"change it, so that the run computes the floats it should"
+            )
     if in_force == wanted:
         return
     if os.name != "posix":  # Windows' exec starts another process: ask for the caps instead
-        raise ConfigError(f"{why} needs " + " ".join(f"{n}={v}" for n, v in wanted.items() if v)
-                          + " in the environment before Python starts (docs/running.md, Reproducibility)")
-    print("numerics: starting again with " + " ".join(f"{n}={v}" for n, v in wanted.items() if v and not in_force[n])
-          + f" in the environment ({why})", flush=True)
+        raise ConfigError(
+            f"{why} needs "
+            + " ".join(f"{n}={v}" for n, v in wanted.items() if v)
+            + " in the environment before Python starts (docs/running.md, Reproducibility)"
+        )
+    print(
+        "numerics: starting again with "
+        + " ".join(f"{n}={v}" for n, v in wanted.items() if v and not in_force[n])
+        + f" in the environment ({why})",
+        flush=True,
+    )
     os.execve(sys.executable, sys.orig_argv, {**os.environ, **{n: v for n, v in wanted.items() if v}})
 
 
@@ -1139,8 +1336,12 @@ def numerics_record() -> dict[str, Any]:
         # what is in force, whatever set it: native (no cap: the default, or a CPU without AVX2),
         # portable (every cap), or custom (some, or other values, set by hand)
         "mode": "portable" if in_force == PORTABLE_NUMERICS else "native" if not any(in_force.values()) else "custom",
-        "settings": in_force, **cpu_identity(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "torch": torch.__version__, "numpy": np.__version__, "mkl": mkl.group(1) if mkl else None,
+        "settings": in_force,
+        **cpu_identity(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "mkl": mkl.group(1) if mkl else None,
     }
 
 
@@ -1227,8 +1428,10 @@ def lock_run_dir(run_dir: str) -> Any:
         lock.close()
         if holder == str(os.getpid()):  # this process, in an earlier run on the directory (a test, a notebook)
             return None
-        fail(f"{run_dir!r} is being run by another process (pid {holder}, which holds its run.lock): wait for it to "
-             f"end, or stop it (Ctrl-C or SIGTERM checkpoint it) and then resume")
+        fail(
+            f"{run_dir!r} is being run by another process (pid {holder}, which holds its run.lock): wait for it to "
+            f"end, or stop it (Ctrl-C or SIGTERM checkpoint it) and then resume"
+        )
     with contextlib.suppress(OSError):  # the pid is for the message above; a full disk costs only that
         lock.seek(0)
         lock.truncate()
@@ -1265,16 +1468,20 @@ def check_buffer_fits(capacity: int, obs_dims: list[int], action_dims: list[int]
     except (ValueError, OSError, AttributeError):  # not a POSIX system: numpy's own error, then
         return
     if capacity * row_bytes > memory:
-        fail(f"--buffer-size {capacity} needs {capacity * row_bytes / 2**30:.1f} GiB ({row_bytes} bytes per transition), "
-             f"more than this machine's {memory / 2**30:.1f} GiB of memory; --buffer-size "
-             f"{int(memory * 0.8) // row_bytes} fits in 80% of it")
+        fail(
+            f"--buffer-size {capacity} needs {capacity * row_bytes / 2**30:.1f} GiB ({row_bytes} bytes per transition), "
+            f"more than this machine's {memory / 2**30:.1f} GiB of memory; --buffer-size "
+            f"{int(memory * 0.8) // row_bytes} fits in 80% of it"
+        )
 
 
 def load_checkpoint(path: str) -> dict[str, Any]:
     """The checkpoint at `path`, its SHA-256 checked; a ConfigError naming the file otherwise."""
     if os.path.isdir(path):
         inside = os.path.join(path, "checkpoint.pt")
-        raise ConfigError(f"{path!r} is a directory, not a checkpoint" + (f"; pass {inside!r}" if os.path.isfile(inside) else ""))
+        raise ConfigError(
+            f"{path!r} is a directory, not a checkpoint" + (f"; pass {inside!r}" if os.path.isfile(inside) else "")
+        )
     if not os.path.isfile(path):
         raise ConfigError(f"checkpoint {path!r} does not exist")
     try:
@@ -1284,15 +1491,19 @@ def load_checkpoint(path: str) -> dict[str, Any]:
     if not isinstance(checkpoint, dict) or "actor" not in checkpoint or not isinstance(checkpoint.get("format"), int):
         raise ConfigError(f"{path!r} is not a checkpoint of maddpg.py or maddpg_ps.py")
     if checkpoint["format"] != CHECKPOINT_FORMAT:
-        raise ConfigError(f"{path!r} has checkpoint format {checkpoint['format']}; this version reads format {CHECKPOINT_FORMAT}")
+        raise ConfigError(
+            f"{path!r} has checkpoint format {checkpoint['format']}; this version reads format {CHECKPOINT_FORMAT}"
+        )
     saved_digest = checkpoint.pop("sha256", None)
     try:
         digest = payload_digest(checkpoint)
     except TypeError:  # an edited byte can turn a value into another type
         digest = None
     if digest is None or digest != saved_digest:
-        raise ConfigError(f"{path!r} is corrupt: its contents do not match the SHA-256 saved with them; "
-                          f"use another checkpoint of the run or start it again")
+        raise ConfigError(
+            f"{path!r} is corrupt: its contents do not match the SHA-256 saved with them; "
+            f"use another checkpoint of the run or start it again"
+        )
     return checkpoint
 
 
@@ -1302,7 +1513,7 @@ def flags_on_command_line(argv: list[str]) -> set[str]:
     names = {field.name for field in fields(Args)}
     switches = {field.name for field in fields(Args) if field.type is bool}
     named = set()
-    for token in argv[:argv.index("--")] if "--" in argv else argv:
+    for token in argv[: argv.index("--")] if "--" in argv else argv:
         name = token[2:].split("=", 1)[0].replace("-", "_") if token.startswith("--") else ""
         name = name[3:] if name not in names and name.startswith("no_") and name[3:] in switches else name
         if name in names:
@@ -1323,13 +1534,16 @@ def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
                 RUN_LOCKS.append(lock_run_dir(os.path.dirname(os.path.abspath(args.resume))))
             checkpoint = load_checkpoint(args.resume)
             if checkpoint["algorithm"] != ALGORITHM:
-                raise ConfigError(f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; "
-                                  f"resume it with {checkpoint['algorithm']}.py")
+                raise ConfigError(
+                    f"{args.resume!r} is a {checkpoint['algorithm']} checkpoint; resume it with {checkpoint['algorithm']}.py"
+                )
             args = resumed_args(args, checkpoint, typed)
         validate_args(args)  # a resumed run's own values: its checkpoint's, with the typed overrides
         if checkpoint is not None:  # a resumed run goes on with the floats it was made with, or not at all
-            enter_numerics(checkpoint.get("numerics_settings") or numerics_settings(args.numerics),
-                           f"this run (made with --numerics {args.numerics})")
+            enter_numerics(
+                checkpoint.get("numerics_settings") or numerics_settings(args.numerics),
+                f"this run (made with --numerics {args.numerics})",
+            )
         elif args.numerics == "portable":
             enter_numerics(numerics_settings("portable"), "--numerics portable")
         if args.evaluate:
@@ -1363,17 +1577,22 @@ def resumed_args(args: Args, checkpoint: dict[str, Any], typed: set[str]) -> Arg
             continue
         if theirs is None and field in mpe_utils.COUNT_FLAGS:
             raise ConfigError(f"{mpe_utils.flag_name(field)} does not apply to the checkpoint's --env {saved['env']}")
-        raise ConfigError(f"{mpe_utils.flag_name(field)} {shown(ours)} differs from the checkpoint's {shown(theirs)}; "
-                          f"a resumed run keeps its configuration")
+        raise ConfigError(
+            f"{mpe_utils.flag_name(field)} {shown(ours)} differs from the checkpoint's {shown(theirs)}; "
+            f"a resumed run keeps its configuration"
+        )
     resumed = Args(**{**saved, **{field: getattr(args, field) for field in typed & RESUME_OVERRIDABLE}, "resume": args.resume})
     if resumed.total_episodes <= checkpoint["episode"]:
-        raise ConfigError(f"the checkpoint has already run {checkpoint['episode']} episodes; pass --total-episodes "
-                          f"above that to continue (or --evaluate it to rerun its evaluation)")
+        raise ConfigError(
+            f"the checkpoint has already run {checkpoint['episode']} episodes; pass --total-episodes "
+            f"above that to continue (or --evaluate it to rerun its evaluation)"
+        )
     return resumed
 
 
-def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dict[str, list[torch.optim.Optimizer]]],
-                  state: dict[str, Any]) -> None:
+def load_networks(
+    networks: dict[str, list[nn.Module]], optimizers: Optional[dict[str, list[torch.optim.Optimizer]]], state: dict[str, Any]
+) -> None:
     """A checkpoint's networks (and, given `optimizers`, their Adam states) into the run's."""
     try:
         for kind, nets in networks.items():
@@ -1384,21 +1603,30 @@ def load_networks(networks: dict[str, list[nn.Module]], optimizers: Optional[dic
                 opt.load_state_dict(opt_state)
     except (RuntimeError, ValueError, KeyError) as error:
         fail(f"the checkpoint's networks do not fit this configuration ({str(error).splitlines()[0]})")
-    bad = first_non_finite([(f"{kind} of agent {state['agent_names'][i]}", net)
-                            for kind, nets in networks.items() for i, net in enumerate(nets)])
+    bad = first_non_finite(
+        [(f"{kind} of agent {state['agent_names'][i]}", net) for kind, nets in networks.items() for i, net in enumerate(nets)]
+    )
     if bad:
         fail(f"the checkpoint's {bad} has non-finite parameters: it can neither act nor train; use an earlier checkpoint")
 
 
-def evaluate_agents(args: Args, actors: list[Actor], specs: list[mpe_utils.AgentSpec],
-                    id_features: Optional[list[np.ndarray]], seed: int) -> tuple[dict[str, Any], Optional[list[np.ndarray]]]:
+def evaluate_agents(
+    args: Args, actors: list[Actor], specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]], seed: int
+) -> tuple[dict[str, Any], Optional[list[np.ndarray]]]:
     """The noise-free evaluation of --evaluate and of a run's end, in an env with the task metrics that
     renders under --capture-video; and the frames of its first episode (None without --capture-video)."""
-    env = mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, render_mode="rgb_array" if args.capture_video else None,
-                             benchmark_data=mpe_utils.task_metrics_supported(args.env), backend=args.env_backend)
+    env = mpe_utils.make_env(
+        args.env,
+        counts_of(args),
+        args.max_cycles,
+        render_mode="rgb_array" if args.capture_video else None,
+        benchmark_data=mpe_utils.task_metrics_supported(args.env),
+        backend=args.env_backend,
+    )
     frames: Optional[list[np.ndarray]] = [] if args.capture_video else None
-    return evaluate(env, actors, specs, args.eval_episodes, seed, args.env, args.max_cycles, frames, args.reward,
-                    id_features), frames
+    return evaluate(
+        env, actors, specs, args.eval_episodes, seed, args.env, args.max_cycles, frames, args.reward, id_features
+    ), frames
 
 
 def write_gif(frames: list[np.ndarray], path: str) -> None:
@@ -1414,20 +1642,33 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     signal ends it at once, with nothing written (see the top of the file)."""
     seed_everything(args)
     specs = mpe_utils.agent_specs(mpe_utils.make_env(args.env, counts_of(args), args.max_cycles, backend=args.env_backend))
-    guard(mpe_utils.check_env_config, checkpoint["env_config"],
-          mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs), args.evaluate)
+    guard(
+        mpe_utils.check_env_config,
+        checkpoint["env_config"],
+        mpe_utils.env_config(args.env, counts_of(args), args.max_cycles, specs),
+        args.evaluate,
+    )
     specs, id_features = observed_specs(specs, mpe_utils.agent_classes(specs), args.agent_id)
-    networks = make_agents([spec.obs_dim for spec in specs], [spec.action_dim for spec in specs],
-                           [spec.action_parts for spec in specs], args.hidden_dim, args.learning_rate,
-                           torch.device("cpu")).networks()
+    networks = make_agents(
+        [spec.obs_dim for spec in specs],
+        [spec.action_dim for spec in specs],
+        [spec.action_parts for spec in specs],
+        args.hidden_dim,
+        args.learning_rate,
+        torch.device("cpu"),
+    ).networks()
     load_networks(networks, None, checkpoint)
-    print(f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} "
-          f"episodes", flush=True)
+    print(
+        f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} episodes",
+        flush=True,
+    )
     try:
         result, frames = evaluate_agents(args, networks["actor"], specs, id_features, args.seed)
     except NonFiniteError as error:
-        fail(f"{error} in the evaluation of {args.evaluate!r}: its parameters are too large to act with; "
-             f"use an earlier checkpoint")
+        fail(
+            f"{error} in the evaluation of {args.evaluate!r}: its parameters are too large to act with; "
+            f"use an earlier checkpoint"
+        )
     run_dir = os.path.dirname(os.path.abspath(args.evaluate))
     remove_stale_temporaries(run_dir)
     print(f"evaluated {args.evaluate} over {args.eval_episodes} episodes ({result['action']})")
@@ -1436,8 +1677,10 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
     for key, value in result["task_metrics"].items():
         print(f"  {key}: {value:.3f}")
     try:
-        write_json(os.path.join(run_dir, "evaluation.json"),
-                   {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result})
+        write_json(
+            os.path.join(run_dir, "evaluation.json"),
+            {"checkpoint": args.evaluate, "checkpoint_episode": checkpoint["episode"], **result},
+        )
         if frames:
             write_gif(frames, os.path.join(run_dir, "videos", "evaluation.gif"))
             print(f"  episode 0 written to {os.path.join(run_dir, 'videos', 'evaluation.gif')}")
@@ -1449,12 +1692,23 @@ class Run:
     """A run: its directory (made only once the input is valid; or the resumed run's, with everything its
     checkpoint holds restored), configuration, networks and counters (which its checkpoint keeps), and
     what it writes: checkpoints, returns.csv, summary.json, progress lines and TensorBoard logs."""
+
     COUNTERS = ("global_step", "episode", "wall_seconds", "policy_evolution_seconds", "policy_evolutions")
 
-    def __init__(self, args: Args, checkpoint: Optional[dict[str, Any]], env: Any, env_config: dict[str, Any],
-                 names: list[str], classes: dict[str, list[int]], networks: dict[str, list[nn.Module]],
-                 optimizers: dict[str, list[torch.optim.Optimizer]], buffer: ReplayBuffer,
-                 rngs: dict[str, np.random.Generator], schedule: ShareSchedule) -> None:
+    def __init__(
+        self,
+        args: Args,
+        checkpoint: Optional[dict[str, Any]],
+        env: Any,
+        env_config: dict[str, Any],
+        names: list[str],
+        classes: dict[str, list[int]],
+        networks: dict[str, list[nn.Module]],
+        optimizers: dict[str, list[torch.optim.Optimizer]],
+        buffer: ReplayBuffer,
+        rngs: dict[str, np.random.Generator],
+        schedule: ShareSchedule,
+    ) -> None:
         self.args, self.env, self.env_config, self.names, self.classes = args, env, env_config, names, classes
         self.networks, self.optimizers, self.buffer, self.rngs = networks, optimizers, buffer, rngs
         self.schedule = schedule  # [Alg1 L12]'s state, saved with the run's
@@ -1482,7 +1736,8 @@ class Run:
             self.episode_elapsed = checkpoint["episode_elapsed"].tolist()
             # checkpoints before the log steps were kept: the resumed run logs from its step
             self.log_step, self.return_log_step, self.return_log_episode = checkpoint.get(
-                "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]])
+                "log_steps", [checkpoint["global_step"], checkpoint["global_step"], checkpoint["episode"]]
+            )
             self.last_update = checkpoint.get("last_update", {})
             schedule.load_state_dict(checkpoint)
             for name, rng in rngs.items():
@@ -1522,13 +1777,24 @@ class Run:
         if args.track:
             import wandb
 
-            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                       config=vars(args), name=self.run_name, id=self.run_name, resume="allow", save_code=True)
+            wandb.init(
+                project=args.wandb_project_name,
+                entity=args.wandb_entity,
+                sync_tensorboard=True,
+                config=vars(args),
+                name=self.run_name,
+                id=self.run_name,
+                resume="allow",
+                save_code=True,
+            )
         previous_hook = threading.excepthook
 
-        def hook(hook_args: Any) -> None:  # TensorBoard's writer thread prints a failed write as a traceback; log() says it in a line
+        def hook(
+            hook_args: Any,
+        ) -> None:  # TensorBoard's writer thread prints a failed write as a traceback; log() says it in a line
             if not (isinstance(hook_args.exc_value, OSError) and type(hook_args.thread).__name__ == "_AsyncWriterThread"):
                 previous_hook(hook_args)
+
         hook.quiet = True  # type: ignore[attr-defined]
         if not getattr(previous_hook, "quiet", False):  # one such hook, however many runs a process makes
             threading.excepthook = hook
@@ -1537,8 +1803,11 @@ class Run:
         except OSError as error:
             fail(f"cannot write the TensorBoard log in {self.run_dir!r}: {error.strerror or error}")
         if not args.resume:
-            self.log("add_text", "hyperparameters",
-                     "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+            self.log(
+                "add_text",
+                "hyperparameters",
+                "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()),
+            )
         self.log("flush")
         if self.log_error:
             fail(str(self.log_error))
@@ -1567,8 +1836,13 @@ class Run:
         self.stop_clock()
         args, path = self.args, os.path.join(self.run_dir, "checkpoint.pt")
         checkpoint = {
-            "format": CHECKPOINT_FORMAT, "algorithm": ALGORITHM, "args": asdict(args), "env_config": self.env_config,
-            "run_name": self.run_name, "agent_names": self.names, "agent_classes": self.classes,
+            "format": CHECKPOINT_FORMAT,
+            "algorithm": ALGORITHM,
+            "args": asdict(args),
+            "env_config": self.env_config,
+            "run_name": self.run_name,
+            "agent_names": self.names,
+            "agent_classes": self.classes,
             "numerics_settings": self.numerics["settings"],  # a resume must compute with the same (enter_numerics)
             **{kind: [net.state_dict() for net in nets] for kind, nets in self.networks.items()},
             **{f"{kind}_optimizers": [opt.state_dict() for opt in opts] for kind, opts in self.optimizers.items()},
@@ -1577,10 +1851,14 @@ class Run:
             "episode_end_steps": torch.tensor(self.episode_end_steps, dtype=torch.int64),
             "log_steps": [self.log_step, self.return_log_step, self.return_log_episode],
             "episode_elapsed": torch.tensor(self.episode_elapsed, dtype=torch.float64),
-            "last_update": self.last_update, **self.schedule.state_dict(),
-            "rng": {**{name: rng.bit_generator.state for name, rng in self.rngs.items()},
-                    "torch": torch.get_rng_state(), "env": self.env.unwrapped.np_random.bit_generator.state,
-                    "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else []},
+            "last_update": self.last_update,
+            **self.schedule.state_dict(),
+            "rng": {
+                **{name: rng.bit_generator.state for name, rng in self.rngs.items()},
+                "torch": torch.get_rng_state(),
+                "env": self.env.unwrapped.np_random.bit_generator.state,
+                "torch_cuda": torch.cuda.get_rng_state_all() if args.cuda else [],
+            },
         }
         if args.checkpoint_buffer:
             checkpoint["buffer"] = self.buffer.state_dict()
@@ -1595,7 +1873,9 @@ class Run:
         lines = [",".join(["episode", "env_step", "elapsed_seconds", *self.names]) + "\n"] + [
             f"{number},{end_step},{elapsed:.3f}," + ",".join(f"{value:.6g}" for value in returns) + "\n"
             for number, (end_step, elapsed, returns) in enumerate(
-                zip(self.episode_end_steps, self.episode_elapsed, self.episode_returns), start=1)]
+                zip(self.episode_end_steps, self.episode_elapsed, self.episode_returns), start=1
+            )
+        ]
         write_atomically(os.path.join(self.run_dir, "returns.csv"), lambda f: f.write("".join(lines).encode()))
 
     def summary(self, status: str) -> dict[str, Any]:
@@ -1603,28 +1883,45 @@ class Run:
         returns = np.array(self.episode_returns[-1000:]).reshape(-1, n_agents)
         final = returns.mean(axis=0) if len(returns) else np.full(n_agents, np.nan)
         return {
-            "algorithm": ALGORITHM, "status": status, "run_name": self.run_name, "args": asdict(args),
-            "env_config": self.env_config, "agent_classes": self.classes,
-            "episodes": self.episode, "env_steps": self.global_step, "wall_seconds": self.wall_seconds,
+            "algorithm": ALGORITHM,
+            "status": status,
+            "run_name": self.run_name,
+            "args": asdict(args),
+            "env_config": self.env_config,
+            "agent_classes": self.classes,
+            "episodes": self.episode,
+            "env_steps": self.global_step,
+            "wall_seconds": self.wall_seconds,
             "seconds_per_1000_episodes": self.wall_seconds / max(self.episode, 1) * 1000,
             "policy_evolution_seconds": self.policy_evolution_seconds,
             "sharing_seconds": self.schedule.seconds,  # part of policy_evolution_seconds
-            "policy_evolutions": self.policy_evolutions, "shares": self.schedule.shares,
-            "sharing": {"ps_classes": self.schedule.sharing, "share_every": args.share_every, "alpha": args.alpha,
-                        "share_nets": list(args.share_nets), "share_schedule": args.share_schedule,
-                        "share_every_end": args.share_every_end,
-                        "share_schedule_fraction": args.share_schedule_fraction, "share_noise": args.share_noise,
-                        "share_step": "environment steps (I3)", "critic_slots": args.critic_slots,
-                        "critic_slots_per_class": {c: class_critic_slots(args.critic_slots, args.env, args.reward, c)
-                                                   for c in self.schedule.sharing},
-                        "share_optimizer_state": args.share_optimizer_state,
-                        "schedule_episodes": self.schedule.episodes,
-                        "final_share_interval": self.schedule.interval(self.episode)},
+            "policy_evolutions": self.policy_evolutions,
+            "shares": self.schedule.shares,
+            "sharing": {
+                "ps_classes": self.schedule.sharing,
+                "share_every": args.share_every,
+                "alpha": args.alpha,
+                "share_nets": list(args.share_nets),
+                "share_schedule": args.share_schedule,
+                "share_every_end": args.share_every_end,
+                "share_schedule_fraction": args.share_schedule_fraction,
+                "share_noise": args.share_noise,
+                "share_step": "environment steps (I3)",
+                "critic_slots": args.critic_slots,
+                "critic_slots_per_class": {
+                    c: class_critic_slots(args.critic_slots, args.env, args.reward, c) for c in self.schedule.sharing
+                },
+                "share_optimizer_state": args.share_optimizer_state,
+                "schedule_episodes": self.schedule.episodes,
+                "final_share_interval": self.schedule.interval(self.episode),
+            },
             "final_return_episodes": len(returns),
             "final_return_per_agent": {name: float(final[i]) for i, name in enumerate(names)},
             "final_return_per_class": {c: float(final[idx].mean()) for c, idx in self.classes.items()},
             "final_team_return": float(final.sum()),
-            "torch_threads": args.torch_threads, "device": "cuda" if args.cuda else "cpu", "torch_version": torch.__version__,
+            "torch_threads": args.torch_threads,
+            "device": "cuda" if args.cuda else "cpu",
+            "torch_version": torch.__version__,
             "numerics": self.numerics,
         }
 
@@ -1634,16 +1931,24 @@ class Run:
         self.stop_clock()
         self.log("close")
         unwritten = []
-        for name, write in (("returns.csv", self.write_returns_csv),
-                            ("summary.json", lambda: write_json(os.path.join(self.run_dir, "summary.json"),
-                                                                {**self.summary("failed"), "error": str(error)}))):
+        for name, write in (
+            ("returns.csv", self.write_returns_csv),
+            (
+                "summary.json",
+                lambda: write_json(
+                    os.path.join(self.run_dir, "summary.json"), {**self.summary("failed"), "error": str(error)}
+                ),
+            ),
+        ):
             try:
                 write()
             except WriteError:
                 unwritten.append(name)
-        fail(f"{error}; the run stopped, its last good checkpoint (if any) is kept"
-             + (f"; {' and '.join(unwritten)} could not be written either" if unwritten else ""),
-             1 if isinstance(error, WriteError) else 2)
+        fail(
+            f"{error}; the run stopped, its last good checkpoint (if any) is kept"
+            + (f"; {' and '.join(unwritten)} could not be written either" if unwritten else ""),
+            1 if isinstance(error, WriteError) else 2,
+        )
 
     def log_due(self) -> bool:
         return self.global_step - self.log_step >= self.args.log_every
@@ -1652,23 +1957,38 @@ class Run:
         """Per sharing class of two or more agents, the mean pairwise parameter distance of its actors
         and critics (a diagnostic: not part of the method, nor of its time)."""
         networks, classes = self.networks, self.classes
-        return {c: {kind: mean_pairwise_distance([networks[kind][k] for k in classes[c]]) for kind in ("actor", "critic")}
-                for c in sharing_classes if len(classes[c]) > 1}
+        return {
+            c: {kind: mean_pairwise_distance([networks[kind][k] for k in classes[c]]) for kind in ("actor", "critic")}
+            for c in sharing_classes
+            if len(classes[c]) > 1
+        }
 
     def optimizer_snapshot(self) -> Optional[dict[str, list[tuple[list[torch.Tensor], list[Optional[torch.Tensor]]]]]]:
         """Before a policy evolution that falls on a log step: every agent's actor and critic
         parameters and Adam first moments (a diagnostic: outside the method, and outside its time)."""
         if not self.log_due():
             return None
-        return {kind: [([p.detach().clone() for p in network.parameters()],
-                        [optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
-                         for p in network.parameters()])
-                       for network, optimizer in zip(self.networks[kind], self.optimizers[kind])]
-                for kind in ("actor", "critic")}
+        return {
+            kind: [
+                (
+                    [p.detach().clone() for p in network.parameters()],
+                    [
+                        optimizer.state[p]["exp_avg"].clone() if "exp_avg" in optimizer.state.get(p, {}) else None
+                        for p in network.parameters()
+                    ],
+                )
+                for network, optimizer in zip(self.networks[kind], self.optimizers[kind])
+            ]
+            for kind in ("actor", "critic")
+        }
 
-    def log_losses(self, losses: dict[int, tuple[float, float, float]], interval: int,
-                   distances_before: dict[str, dict[str, float]],
-                   before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None) -> None:
+    def log_losses(
+        self,
+        losses: dict[int, tuple[float, float, float]],
+        interval: int,
+        distances_before: dict[str, dict[str, float]],
+        before: Optional[dict[str, list[tuple[list[torch.Tensor], list[Any]]]]] = None,
+    ) -> None:
         """Every --log-every environment steps: the losses per agent, SPS, and given the snapshot `before`
         the evolution, per class the mean over its updated agents of each network's step size and of the
         cosine between its Adam first moment before the step and the gradient applied, and their
@@ -1685,8 +2005,10 @@ class Run:
                 self.scalar(f"optimizer/param_step/{kind}/{class_name}", values[:, 0].mean())
                 if not np.isnan(values[:, 1]).any():
                     self.scalar(f"optimizer/moment_cosine/{kind}/{class_name}", values[:, 1].mean())
-            self.scalar(f"sharing/staleness/{class_name}", np.mean([self.policy_evolutions - self.last_update.get(i, 0)
-                                                                    for i in updated]))
+            self.scalar(
+                f"sharing/staleness/{class_name}",
+                np.mean([self.policy_evolutions - self.last_update.get(i, 0) for i in updated]),
+            )
         for i, (qf_loss, pg_loss, q_mean) in losses.items():
             self.scalar(f"losses/qf_loss/{self.names[i]}", qf_loss)
             self.scalar(f"losses/actor_loss/{self.names[i]}", pg_loss)
@@ -1716,7 +2038,7 @@ class Run:
         self.episode_elapsed.append(self.wall_seconds)
         if self.global_step - self.return_log_step >= args.log_every:
             # the mean over the episodes that ended since the last log (an add_scalar per episode would cost time)
-            recent = np.array(self.episode_returns[-(self.episode - self.return_log_episode):])
+            recent = np.array(self.episode_returns[-(self.episode - self.return_log_episode) :])
             self.scalar("charts/episodic_return", recent.sum(axis=1).mean())
             for i, name in enumerate(self.names):
                 self.scalar(f"charts/episodic_return/{name}", recent[:, i].mean())
@@ -1727,11 +2049,14 @@ class Run:
             now = time.perf_counter()
             per_1000 = (now - self.print_start) / max(self.episode - self.print_episode, 1) * 1000
             left = int(per_1000 * (args.total_episodes - self.episode) / 1000)
-            recent = np.array(self.episode_returns[-args.print_every:])
+            recent = np.array(self.episode_returns[-args.print_every :])
             per_class = "  ".join(f"{c} {recent[:, idx].mean():.2f}" for c, idx in self.classes.items())
             left_text = f"{left // 3600}h{left % 3600 // 60:02d}m" if left >= 3600 else f"{left // 60}m{left % 60:02d}s"
-            print(f"episode {self.episode}/{args.total_episodes}  step {self.global_step}  return/agent: {per_class}  "
-                  f"{per_1000:.1f} s/1000 ep  left {left_text}", flush=True)
+            print(
+                f"episode {self.episode}/{args.total_episodes}  step {self.global_step}  return/agent: {per_class}  "
+                f"{per_1000:.1f} s/1000 ep  left {left_text}",
+                flush=True,
+            )
             self.print_start, self.print_episode = now, self.episode
 
 
@@ -1791,11 +2116,17 @@ def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id
     try:
         run.write_returns_csv()  # first: the run's curve, whatever fails after it
         # a finished run rewrites a checkpoint it has (an interruption's, say), so that none is older than its summary
-        if (status != "finished" or args.save_model or args.checkpoint_every
-                or os.path.exists(os.path.join(run.run_dir, "checkpoint.pt"))):
+        if (
+            status != "finished"
+            or args.save_model
+            or args.checkpoint_every
+            or os.path.exists(os.path.join(run.run_dir, "checkpoint.pt"))
+        ):
             path = run.checkpoint()
-            print(f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
-                  flush=True)
+            print(
+                f"checkpoint written to {path}" + (f"; continue with --resume {path}" if status != "finished" else ""),
+                flush=True,
+            )
         write_json(summary_path, result)  # before the evaluation: a signal or a kill during it keeps both
         if status == "finished" and (args.save_model or args.capture_video):
             result["evaluation"] = final_evaluation(run, stop, specs, id_features)
@@ -1806,9 +2137,13 @@ def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id
             write_json(summary_path, result)
     except (NonFiniteError, WriteError) as error:  # a full disk; an evaluation that cannot act
         run.fail(error)
-    print(f"{status}: {run.episode} episodes, {run.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
-          f"s/1000 episodes; final return/agent " + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
-          + f"; summary in {summary_path}", flush=True)
+    print(
+        f"{status}: {run.episode} episodes, {run.global_step} steps, {result['seconds_per_1000_episodes']:.1f} "
+        f"s/1000 episodes; final return/agent "
+        + ", ".join(f"{c} {v:.2f}" for c, v in result["final_return_per_class"].items())
+        + f"; summary in {summary_path}",
+        flush=True,
+    )
     run.env.close()
     if log_error:
         fail(f"{log_error}; the run stopped after episode {run.episode}; continue with --resume {path}", 1)
@@ -1818,23 +2153,50 @@ def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id
         sys.exit(128 + stop.signals[0])
 
 
-def final_evaluation(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec],
-                     id_features: Optional[list[np.ndarray]]) -> dict[str, Any]:
+def final_evaluation(
+    run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]
+) -> dict[str, Any]:
     """The trained agents without exploration noise, once the run's files are written. A signal ends it at
     once; then the result says so, with the command that reruns it from the checkpoint into evaluation.json."""
     args = run.args
-    counts = [word for field, value in counts_of(args).items() if value is not None
-              for word in (mpe_utils.flag_name(field), str(value))]
-    rerun = shlex.join(["python", f"{ALGORITHM}.py", "--evaluate", os.path.join(run.run_dir, "checkpoint.pt"),
-                        "--env", args.env, *counts, "--max-cycles", str(args.max_cycles), "--reward", args.reward,
-                        "--seed", str(args.seed + EVALUATION_SEED_OFFSET), "--eval-episodes", str(args.eval_episodes)]
-                       + ["--capture-video"] * args.capture_video) if args.save_model or args.checkpoint_every else None
+    counts = [
+        word
+        for field, value in counts_of(args).items()
+        if value is not None
+        for word in (mpe_utils.flag_name(field), str(value))
+    ]
+    rerun = (
+        shlex.join(
+            [
+                "python",
+                f"{ALGORITHM}.py",
+                "--evaluate",
+                os.path.join(run.run_dir, "checkpoint.pt"),
+                "--env",
+                args.env,
+                *counts,
+                "--max-cycles",
+                str(args.max_cycles),
+                "--reward",
+                args.reward,
+                "--seed",
+                str(args.seed + EVALUATION_SEED_OFFSET),
+                "--eval-episodes",
+                str(args.eval_episodes),
+            ]
+            + ["--capture-video"] * args.capture_video
+        )
+        if args.save_model or args.checkpoint_every
+        else None
+    )
     print(f"evaluating over {args.eval_episodes} episodes without exploration noise (Ctrl-C ends it)", flush=True)
     try:
         stop.at_once = True
         if stop.signals:  # one came while the run ended: the evaluation does not start
             raise SystemExit(128 + stop.signals[0])
-        evaluation, frames = evaluate_agents(args, run.networks["actor"], specs, id_features, args.seed + EVALUATION_SEED_OFFSET)
+        evaluation, frames = evaluate_agents(
+            args, run.networks["actor"], specs, id_features, args.seed + EVALUATION_SEED_OFFSET
+        )
     except SystemExit:  # the signal's (StopRequest.at_once)
         name = signal.Signals(stop.signals[0]).name
         print(f"{name}: the evaluation stopped" + (f"; rerun it with: {rerun}" if rerun else ""), flush=True)

@@ -139,8 +139,10 @@ def check_fast_backend() -> None:
     import mpe2
 
     if getattr(mpe2, "__version__", None) != FAST_MPE2_VERSION:
-        raise ConfigError(f"--env-backend fast is tested on mpe2 {FAST_MPE2_VERSION}, this is mpe2 "
-                          f"{getattr(mpe2, '__version__', 'unknown')}; use --env-backend pettingzoo")
+        raise ConfigError(
+            f"--env-backend fast is tested on mpe2 {FAST_MPE2_VERSION}, this is mpe2 "
+            f"{getattr(mpe2, '__version__', 'unknown')}; use --env-backend pettingzoo"
+        )
 
 
 class FastParallelEnv:
@@ -176,8 +178,10 @@ class FastParallelEnv:
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         self.raw.reset(seed=seed, options=options)
         self.agents = self.possible_agents[:]
-        return ({name: self.raw.observe(name) for name in self.agents},
-                {name: dict(info) for name, info in self.raw.infos.items()})
+        return (
+            {name: self.raw.observe(name) for name in self.agents},
+            {name: dict(info) for name, info in self.raw.infos.items()},
+        )
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
         from pettingzoo.utils.env_logger import EnvLogger
@@ -277,21 +281,26 @@ def env_config(env_id: str, counts: dict[str, int | None], max_cycles: int, spec
     """What identifies an environment configuration: saved in checkpoints, compared on load.
     The agents' names and shapes, not the flags, decide (an explicit --n-agents 3 is the default)."""
     return {
-        "env": env_id, "counts": scenario_kwargs(env_id, counts), "max_cycles": int(max_cycles),
+        "env": env_id,
+        "counts": scenario_kwargs(env_id, counts),
+        "max_cycles": int(max_cycles),
         "agents": [[spec.name, spec.obs_dim, list(spec.action_parts)] for spec in specs],
     }
 
 
 def check_env_config(saved: dict[str, Any], requested: dict[str, Any], path: str) -> None:
     """ConfigError unless the checkpoint at `path` was made for the requested environment."""
+
     def describe(config: dict[str, Any]) -> str:
         agents = ", ".join(f"{name} (obs {obs})" for name, obs, _ in config["agents"])
         return f"{config['env']} with max_cycles {config['max_cycles']} and agents {agents}"
 
     same = all(saved[key] == requested[key] for key in ("env", "max_cycles", "agents"))
     if not same:
-        raise ConfigError(f"checkpoint {path!r} is for {describe(saved)}, not the requested {describe(requested)}; "
-                          f"pass the checkpoint's --env, count flags and --max-cycles")
+        raise ConfigError(
+            f"checkpoint {path!r} is for {describe(saved)}, not the requested {describe(requested)}; "
+            f"pass the checkpoint's --env, count flags and --max-cycles"
+        )
 
 
 # --------------------------------------------------------------------------- the original's shared reward
@@ -303,8 +312,10 @@ TEAM_REWARD_SCENARIOS = ("simple_spread", "simple_reference", "simple_speaker_li
 
 def check_team_reward(env_id: str) -> None:
     if env_id not in TEAM_REWARD_SCENARIOS:
-        raise ConfigError(f"--reward team applies to the scenarios the original code made collaborative "
-                          f"({', '.join(TEAM_REWARD_SCENARIOS)}), not {env_id}; use --reward env")
+        raise ConfigError(
+            f"--reward team applies to the scenarios the original code made collaborative "
+            f"({', '.join(TEAM_REWARD_SCENARIOS)}), not {env_id}; use --reward env"
+        )
 
 
 def team_reward(env_id: str, env: Any, rewards: np.ndarray) -> float:

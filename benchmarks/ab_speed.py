@@ -29,14 +29,29 @@ KEYS = ("seconds_per_1000_episodes", "policy_evolution_seconds")
 
 def one_run(checkout: str, script: str, episodes: int, extra: list[str]) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        command = [sys.executable, os.path.join(checkout, script), "--env", "simple_spread", "--total-episodes",
-                   str(episodes), "--learning-starts", "1024", "--print-every", str(episodes), "--output-dir", out, *extra]
+        command = [
+            sys.executable,
+            os.path.join(checkout, script),
+            "--env",
+            "simple_spread",
+            "--total-episodes",
+            str(episodes),
+            "--learning-starts",
+            "1024",
+            "--print-every",
+            str(episodes),
+            "--output-dir",
+            out,
+            *extra,
+        ]
         subprocess.run(command, check=True, capture_output=True, text=True, env=timing.one_thread_env(), cwd=checkout)
         (run_dir,) = os.listdir(out)
         with open(os.path.join(out, run_dir, "summary.json")) as f:
             summary = json.load(f)
-    return {"seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
-            "policy_evolution_seconds": summary["policy_evolution_seconds"]}
+    return {
+        "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
+        "policy_evolution_seconds": summary["policy_evolution_seconds"],
+    }
 
 
 def main() -> None:
@@ -55,22 +70,37 @@ def main() -> None:
     for number, order in timing.alternating_rounds(("a", "b"), args.rounds):
         result = {side: one_run(getattr(args, side), args.script, args.episodes, extras[side]) for side in order}
         rounds.append(result)
-        print(f"round {number + 1}: " + ", ".join(f"{side} {result[side]['seconds_per_1000_episodes']:.1f} s/1000 ep"
-                                                  for side in ("a", "b")), flush=True)
+        print(
+            f"round {number + 1}: "
+            + ", ".join(f"{side} {result[side]['seconds_per_1000_episodes']:.1f} s/1000 ep" for side in ("a", "b")),
+            flush=True,
+        )
     ratio = {key: timing.ratios([r["b"][key] for r in rounds], [r["a"][key] for r in rounds]) for key in KEYS}
     summary = {key: timing.median_range(values) for key, values in ratio.items()}
     medians = {key: statistics.median(values) for key, values in ratio.items()}
-    print(f"B / A, median over {args.rounds} rounds: whole run {medians['seconds_per_1000_episodes']:.3f} "
-          f"[{summary['seconds_per_1000_episodes']['low']:.3f}-{summary['seconds_per_1000_episodes']['high']:.3f}], "
-          f"policy evolution {medians['policy_evolution_seconds']:.3f} "
-          f"[{summary['policy_evolution_seconds']['low']:.3f}-{summary['policy_evolution_seconds']['high']:.3f}]")
+    print(
+        f"B / A, median over {args.rounds} rounds: whole run {medians['seconds_per_1000_episodes']:.3f} "
+        f"[{summary['seconds_per_1000_episodes']['low']:.3f}-{summary['seconds_per_1000_episodes']['high']:.3f}], "
+        f"policy evolution {medians['policy_evolution_seconds']:.3f} "
+        f"[{summary['policy_evolution_seconds']['low']:.3f}-{summary['policy_evolution_seconds']['high']:.3f}]"
+    )
     out = os.path.join(ROOT, "benchmarks", "results", f"ab_{args.tag}.json")
     with open(out, "w") as f:
-        json.dump({"command": " ".join(["python", "benchmarks/ab_speed.py", *sys.argv[1:]]),
-                   "machine": timing.machine_stamp(), "date": time.strftime("%Y-%m-%d"),
-                   "checkouts": {side: timing.git_state(getattr(args, side)) for side in ("a", "b")},
-                   "args": vars(args), "rounds": rounds, "ratio_b_over_a": ratio, "median": medians,
-                   "summary": summary}, f, indent=2)
+        json.dump(
+            {
+                "command": " ".join(["python", "benchmarks/ab_speed.py", *sys.argv[1:]]),
+                "machine": timing.machine_stamp(),
+                "date": time.strftime("%Y-%m-%d"),
+                "checkouts": {side: timing.git_state(getattr(args, side)) for side in ("a", "b")},
+                "args": vars(args),
+                "rounds": rounds,
+                "ratio_b_over_a": ratio,
+                "median": medians,
+                "summary": summary,
+            },
+            f,
+            indent=2,
+        )
     print(f"wrote {out}")
 
 

@@ -40,8 +40,23 @@ from sweep import run_environment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FINGERPRINT = os.path.join(ROOT, "benchmarks", "results", "fingerprint.json")
-SHORT = ["--total-episodes", "30", "--learning-starts", "256", "--batch-size", "64", "--train-every", "25",
-         "--save-model", "--eval-episodes", "2", "--print-every", "1000", "--torch-threads", "1"]
+SHORT = [
+    "--total-episodes",
+    "30",
+    "--learning-starts",
+    "256",
+    "--batch-size",
+    "64",
+    "--train-every",
+    "25",
+    "--save-model",
+    "--eval-episodes",
+    "2",
+    "--print-every",
+    "1000",
+    "--torch-threads",
+    "1",
+]
 # the flags of every run but its numerics, which `check --numerics` chooses (portable: the fingerprint's)
 SPREAD3 = ["--env", "simple_spread", "--n-agents", "3"]
 RUNS: dict[str, tuple[str, list[str]]] = {
@@ -49,9 +64,22 @@ RUNS: dict[str, tuple[str, list[str]]] = {
     # MADDPG-PS's runs state their reading of I6 and I8 in full: they were made under other defaults
     "ps_spread3": ("maddpg_ps.py", [*SPREAD3, "--no-share-optimizer-state", "--critic-slots", "sender"]),
     "ps_spread3_optstate": ("maddpg_ps.py", [*SPREAD3, "--share-optimizer-state", "--critic-slots", "sender"]),
-    "ps_worldcomm_aligned": ("maddpg_ps.py", ["--env", "simple_world_comm", "--n-good", "2", "--n-adversaries", "4",
-                                              "--ps-classes", "agent", "--critic-slots", "aligned",
-                                              "--no-share-optimizer-state"]),
+    "ps_worldcomm_aligned": (
+        "maddpg_ps.py",
+        [
+            "--env",
+            "simple_world_comm",
+            "--n-good",
+            "2",
+            "--n-adversaries",
+            "4",
+            "--ps-classes",
+            "agent",
+            "--critic-slots",
+            "aligned",
+            "--no-share-optimizer-state",
+        ],
+    ),
 }
 NETWORKS = ("actor", "critic", "target_actor", "target_critic")
 
@@ -81,8 +109,19 @@ def parameters_digest(path: str) -> str:
 
 def one_run(name: str, launcher: list[str], workdir: str, numerics: str) -> dict:
     script, flags = RUNS[name]
-    command = [*launcher, sys.executable, os.path.join(ROOT, script), *flags, *SHORT, "--numerics", numerics,
-               "--output-dir", workdir, "--exp-name", name]
+    command = [
+        *launcher,
+        sys.executable,
+        os.path.join(ROOT, script),
+        *flags,
+        *SHORT,
+        "--numerics",
+        numerics,
+        "--output-dir",
+        workdir,
+        "--exp-name",
+        name,
+    ]
     env = run_environment(numerics)  # as the sweep runs them: one thread, the mode's caps and no others
     done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT)
     if done.returncode != 0:
@@ -93,12 +132,15 @@ def one_run(name: str, launcher: list[str], workdir: str, numerics: str) -> dict
     (run_dir,) = [os.path.join(workdir, d) for d in os.listdir(workdir) if f"__{name}__" in d]
     with open(os.path.join(run_dir, "summary.json")) as f:
         numerics = json.load(f)["numerics"]
-    return {"command": shlex.join([os.path.relpath(command[len(launcher) + 1], ROOT), *command[len(launcher) + 2:]
-                                   ]).replace(workdir, "OUT"),
-            "returns_sha256": returns_digest(os.path.join(run_dir, "returns.csv")),
-            "parameters_sha256": parameters_digest(os.path.join(run_dir, "checkpoint.pt")),
-            "cpu": {key: numerics[key] for key in ("vendor", "model", "torch_cpu_capability")},
-            "numerics": numerics}
+    return {
+        "command": shlex.join([os.path.relpath(command[len(launcher) + 1], ROOT), *command[len(launcher) + 2 :]]).replace(
+            workdir, "OUT"
+        ),
+        "returns_sha256": returns_digest(os.path.join(run_dir, "returns.csv")),
+        "parameters_sha256": parameters_digest(os.path.join(run_dir, "checkpoint.pt")),
+        "cpu": {key: numerics[key] for key in ("vendor", "model", "torch_cpu_capability")},
+        "numerics": numerics,
+    }
 
 
 def launcher_cpu(launcher: list[str]) -> dict[str, str]:
@@ -112,12 +154,15 @@ def launcher_cpu(launcher: list[str]) -> dict[str, str]:
     done = subprocess.run([*launcher, tool, "-1"], capture_output=True, text=True)
     found = dict(re.findall(r'^\s*(vendor_id|brand) = "(.*)"', done.stdout, re.MULTILINE))
     if done.returncode != 0 or "vendor_id" not in found:
-        raise SystemExit(f"error: `{shlex.join([*launcher, 'cpuid', '-1'])}` failed: {(done.stderr.strip() or '?').splitlines()[-1]}")
+        raise SystemExit(
+            f"error: `{shlex.join([*launcher, 'cpuid', '-1'])}` failed: {(done.stderr.strip() or '?').splitlines()[-1]}"
+        )
     return {"vendor": found["vendor_id"], "model": found.get("brand", "unknown")}
 
 
 def run_all(launcher: list[str], names: list[str], jobs: int, numerics: str) -> dict[str, dict]:
     with tempfile.TemporaryDirectory(prefix="fingerprint_") as workdir:
+
         def run(name: str) -> tuple[str, dict]:
             folder = os.path.join(workdir, name)
             os.makedirs(folder)
@@ -134,8 +179,12 @@ def run_all(launcher: list[str], names: list[str], jobs: int, numerics: str) -> 
 
 def cpu_line(result: dict) -> str:
     cpu = result["cpu"]
-    seen = (f"{result['emulated_cpu']['vendor']} {result['emulated_cpu']['model']!r} (emulated; the host's record: "
-            f"{cpu['vendor']} {cpu['model']!r})" if "emulated_cpu" in result else f"{cpu['vendor']} {cpu['model']!r}")
+    seen = (
+        f"{result['emulated_cpu']['vendor']} {result['emulated_cpu']['model']!r} (emulated; the host's record: "
+        f"{cpu['vendor']} {cpu['model']!r})"
+        if "emulated_cpu" in result
+        else f"{cpu['vendor']} {cpu['model']!r}"
+    )
     return f"{seen}, torch {cpu['torch_cpu_capability']}, numerics {result['numerics']['mode']}"
 
 
@@ -145,8 +194,12 @@ def main() -> None:
     parser.add_argument("--launcher", default="", help='a command before each run\'s python, e.g. "qemu-x86_64 -cpu EPYC"')
     parser.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS), help="a subset of the runs")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (one core each)")
-    parser.add_argument("--numerics", choices=["portable", "native"], default="portable",
-                        help="check: the runs' --numerics (native shows what the portable mode changes on this CPU)")
+    parser.add_argument(
+        "--numerics",
+        choices=["portable", "native"],
+        default="portable",
+        help="check: the runs' --numerics (native shows what the portable mode changes on this CPU)",
+    )
     parser.add_argument("--fingerprint", default=FINGERPRINT, help="the file that make writes and check reads")
     args = parser.parse_args()
     launcher = shlex.split(args.launcher)
@@ -175,8 +228,9 @@ def main() -> None:
         parts = [part for part in ("returns", "parameters") if result[f"{part}_sha256"] != wanted[f"{part}_sha256"]]
         if parts:
             differ += 1
-            print(f"{name}: {' and '.join(parts)} differ on {cpu_line(result)} "
-                  f"(the fingerprint was made on {cpu_line(wanted)})")
+            print(
+                f"{name}: {' and '.join(parts)} differ on {cpu_line(result)} (the fingerprint was made on {cpu_line(wanted)})"
+            )
         else:
             print(f"{name}: matches, on {cpu_line(result)}")
     print(f"{len(results) - differ} of {len(results)} runs match the fingerprint")

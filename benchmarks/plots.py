@@ -23,6 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 import stats  # noqa: E402  (the same ratios, windows and references as the tables in stats.md)
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
@@ -52,10 +53,12 @@ def plot_speed() -> None:
     ns = [row["n_agents"] for row in rows]
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     x = np.arange(len(ns))
-    bars = [("floor_pettingzoo_s_per_1000", "env floor, mpe2 parallel_env", "tab:gray"),
-            ("floor_fast_s_per_1000", "env floor, fast backend (the default)", "silver"),
-            ("maddpg_s_per_1000", "MADDPG", COLORS["MADDPG"]),
-            ("maddpg_ps_s_per_1000", "MADDPG-PS", COLORS["MADDPG-PS"])]
+    bars = [
+        ("floor_pettingzoo_s_per_1000", "env floor, mpe2 parallel_env", "tab:gray"),
+        ("floor_fast_s_per_1000", "env floor, fast backend (the default)", "silver"),
+        ("maddpg_s_per_1000", "MADDPG", COLORS["MADDPG"]),
+        ("maddpg_ps_s_per_1000", "MADDPG-PS", COLORS["MADDPG-PS"]),
+    ]
     bars = [bar for bar in bars if bar[0] in rows[0]]
     width = 0.8 / len(bars)
     for k, (key, label, color) in enumerate(bars):
@@ -75,8 +78,13 @@ def plot_speed() -> None:
     right.set_ylim(0, 1.05)
     right.set_title("time ratio (median of alternating rounds)")
     right.legend(fontsize=8)
-    fig.text(0.01, 0.01, f"{data['command']}; {data['date']}; {data['machine']['cpu_count']} cores, one torch thread",
-             fontsize=7, color="0.4")
+    fig.text(
+        0.01,
+        0.01,
+        f"{data['command']}; {data['date']}; {data['machine']['cpu_count']} cores, one torch thread",
+        fontsize=7,
+        color="0.4",
+    )
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     out = os.path.join(RESULTS, "speed.png")
     fig.savefig(out, dpi=110)
@@ -108,8 +116,9 @@ def plot_curves(experiments: list[tuple[str, str, str]], out_name: str, title: s
             episodes = sorted(points)
             values = [np.array(list(points[e].values())) for e in episodes]
             mean = np.array([v.mean() for v in values])
-            half = np.array([t_quantile_975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-                             for v in values])
+            half = np.array(
+                [t_quantile_975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0 for v in values]
+            )
             seeds = min(len(v) for v in values)
             ax.plot(episodes, mean, label=f"{label} ({seeds} seeds)", color=COLORS.get(label))
             ax.fill_between(episodes, mean - half, mean + half, alpha=0.25, color=COLORS.get(label))
@@ -128,8 +137,11 @@ def plot_time_bars(experiments: list[tuple[str, str, float]], out_name: str, tit
     """experiments: (experiment, x label, the paper's time ratio). Left: seconds per 1000 episodes,
     median over seeds with each seed as a dot; right: MADDPG-PS / MADDPG per seed, its median, the paper."""
     rows = read_csv("runs.csv")
-    present = [(e, name, paper) for e, name, paper in experiments
-               if {"MADDPG", "MADDPG-PS"} <= {r["label"] for r in rows if r["experiment"] == e}]
+    present = [
+        (e, name, paper)
+        for e, name, paper in experiments
+        if {"MADDPG", "MADDPG-PS"} <= {r["label"] for r in rows if r["experiment"] == e}
+    ]
     if not present:
         print(f"skip {out_name}: none of {[e for e, _, _ in experiments]} in runs.csv")
         return
@@ -137,8 +149,9 @@ def plot_time_bars(experiments: list[tuple[str, str, float]], out_name: str, tit
     x = np.arange(len(present))
     for offset, label in ((-0.2, "MADDPG"), (0.2, "MADDPG-PS")):
         for k, (experiment, _, _) in enumerate(present):
-            seconds = [float(r["seconds_per_1000_episodes"]) for r in rows
-                       if r["experiment"] == experiment and r["label"] == label]
+            seconds = [
+                float(r["seconds_per_1000_episodes"]) for r in rows if r["experiment"] == experiment and r["label"] == label
+            ]
             left.bar(k + offset, np.median(seconds), 0.38, color=COLORS[label], label=label if k == 0 else None)
             left.plot([k + offset] * len(seconds), seconds, "k.", markersize=4)
     left.set_xticks(x, [name for _, name, _ in present])
@@ -147,10 +160,17 @@ def plot_time_bars(experiments: list[tuple[str, str, float]], out_name: str, tit
     left.legend(fontsize=8)
     for k, (experiment, _, paper) in enumerate(present):
         ratios = stats.time_ratios(rows, experiment)
-        right.plot([k] * len(ratios), ratios, ".", color=COLORS["MADDPG-PS"], markersize=6,
-                   label="per seed" if k == 0 else None)
-        right.plot([k - 0.25, k + 0.25], [np.median(ratios)] * 2, "-", color=COLORS["MADDPG-PS"], linewidth=2,
-                   label="median" if k == 0 else None)
+        right.plot(
+            [k] * len(ratios), ratios, ".", color=COLORS["MADDPG-PS"], markersize=6, label="per seed" if k == 0 else None
+        )
+        right.plot(
+            [k - 0.25, k + 0.25],
+            [np.median(ratios)] * 2,
+            "-",
+            color=COLORS["MADDPG-PS"],
+            linewidth=2,
+            label="median" if k == 0 else None,
+        )
         right.plot([k - 0.25, k + 0.25], [paper] * 2, "k--", label="paper" if k == 0 else None)
     right.axhline(1.0, color="gray", linewidth=0.5)
     right.set_xticks(x, [name for _, name, _ in present])
@@ -173,18 +193,28 @@ def plot_time_n() -> None:
     panels = ((axes[0], "policy_evolution_seconds", "policy evolution"), (axes[1], None, "whole run"))
     for ax, key, name in panels:
         for label in ("MADDPG", "MADDPG-PS"):
-            points = sorted((int(r["n_agents"]),
-                             float(r[key]) / float(r["episodes"]) * 1000 if key else float(r["seconds_per_1000_episodes"]))
-                            for r in rows if r["label"] == label)
+            points = sorted(
+                (
+                    int(r["n_agents"]),
+                    float(r[key]) / float(r["episodes"]) * 1000 if key else float(r["seconds_per_1000_episodes"]),
+                )
+                for r in rows
+                if r["label"] == label
+            )
             if len(points) < 2:
                 continue
             ns, seconds = map(np.array, zip(*points))
             slope, intercept = np.polyfit(np.log(ns), np.log(seconds), 1)
             ax.loglog(ns, seconds, "o", color=COLORS[label])
-            ax.loglog(ns, np.exp(intercept) * ns ** slope, "-", color=COLORS[label], label=f"{label}: fit N^{slope:.2f}")
+            ax.loglog(ns, np.exp(intercept) * ns**slope, "-", color=COLORS[label], label=f"{label}: fit N^{slope:.2f}")
             if key:  # the cost model's exponents through the smallest N
-                ax.loglog(ns, seconds[0] * (ns / ns[0]) ** (2 if label == "MADDPG" else 1), ":", color=COLORS[label],
-                          label=f"N^{2 if label == 'MADDPG' else 1} from N={ns[0]}")
+                ax.loglog(
+                    ns,
+                    seconds[0] * (ns / ns[0]) ** (2 if label == "MADDPG" else 1),
+                    ":",
+                    color=COLORS[label],
+                    label=f"N^{2 if label == 'MADDPG' else 1} from N={ns[0]}",
+                )
         ns = sorted({int(r["n_agents"]) for r in rows})
         ax.set_xticks(ns, [str(n) for n in ns])
         ax.minorticks_off()
@@ -213,8 +243,12 @@ def plot_ablation() -> None:
         ax.plot([np.mean(values)] * 2, [k - 0.3, k + 0.3], "-", color=COLORS["MADDPG-PS"], linewidth=2)
     maddpg = stats.maddpg_window_returns(read_csv("curves.csv"), episodes)
     if maddpg:
-        ax.axvline(np.mean(maddpg), color=COLORS["MADDPG"], linestyle="--",
-                   label=f"MADDPG, same episodes ({len(maddpg)} seeds of fig4_spread)")
+        ax.axvline(
+            np.mean(maddpg),
+            color=COLORS["MADDPG"],
+            linestyle="--",
+            label=f"MADDPG, same episodes ({len(maddpg)} seeds of fig4_spread)",
+        )
     ax.set_yticks(range(len(labels)), [label.replace("MADDPG-PS ", "") for label in labels], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel(f"return per agent, episodes {episodes - 999}-{episodes} (dots: seeds, bar: mean)")
@@ -235,7 +269,9 @@ def mean_band(ax, xs: np.ndarray, per_seed: list[np.ndarray], label: str, color:
     ax.fill_between(xs, mean - half, mean + half, alpha=0.2, color=color)
 
 
-def gap_series(rows: list[dict], experiment: str, label: str, scale: float) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def gap_series(
+    rows: list[dict], experiment: str, label: str, scale: float
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per seed: block ends, returns per agent (divided by `scale`), training seconds."""
     points: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
     for r in rows:
@@ -272,8 +308,7 @@ def plot_default_60k(out_name: str = "spread60k_default.png") -> None:
         return
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
     long_run_panels(axes, rows, "remedy_spread60k_team", "navigation N=3, the original's shared reward")
-    fig.suptitle("MADDPG-PS's default (both remedies) at the paper's 60000 episodes, beside its own MADDPG runs",
-                 fontsize=11)
+    fig.suptitle("MADDPG-PS's default (both remedies) at the paper's 60000 episodes, beside its own MADDPG runs", fontsize=11)
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
@@ -291,11 +326,12 @@ def plot_gap() -> None:
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     long_run_panels(axes[0], rows, "gap_spread60k_team", "navigation N=3, the original's shared reward")
     ax = axes[1, 0]
-    for experiment, label, name, color, style in (("gap_spread_schedule", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
-                                                  ("gap_spread_schedule", "MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"], "-"),
-                                                  ("gap_spread_train33", "MADDPG-PS", "MADDPG-PS --train-every 33", "tab:green", "-"),
-                                                  ("gap_spread_optstate", "MADDPG-PS", "MADDPG-PS --share-optimizer-state",
-                                                   "tab:red", "-")):
+    for experiment, label, name, color, style in (
+        ("gap_spread_schedule", "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
+        ("gap_spread_schedule", "MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"], "-"),
+        ("gap_spread_train33", "MADDPG-PS", "MADDPG-PS --train-every 33", "tab:green", "-"),
+        ("gap_spread_optstate", "MADDPG-PS", "MADDPG-PS --share-optimizer-state", "tab:red", "-"),
+    ):
         series = gap_series(rows, experiment, label, 1.0)
         if not series:
             continue
@@ -309,8 +345,16 @@ def plot_gap() -> None:
     ax = axes[1, 1]
     names, diffs, lows, highs = [], [], [], []
     for condition in stats.GAP_CONDITIONS:
-        a = [float(r[f"final_return_{condition.class_name}"]) for r in runs if r["experiment"] == condition.maddpg and r["label"] == "MADDPG"]
-        b = [float(r[f"final_return_{condition.class_name}"]) for r in runs if r["experiment"] == condition.ps and r["label"] == "MADDPG-PS"]
+        a = [
+            float(r[f"final_return_{condition.class_name}"])
+            for r in runs
+            if r["experiment"] == condition.maddpg and r["label"] == "MADDPG"
+        ]
+        b = [
+            float(r[f"final_return_{condition.class_name}"])
+            for r in runs
+            if r["experiment"] == condition.ps and r["label"] == "MADDPG-PS"
+        ]
         if len(a) > 1 and len(b) > 1:
             scale = condition.n_agents if condition.team else 1
             w = stats.welch([x / scale for x in a], [x / scale for x in b])
@@ -334,9 +378,11 @@ def plot_gap() -> None:
 # The paper's figures again for MADDPG-PS's three readings of I6 and I8 (docs/results.md, "The remedy
 # on the paper's whole matrix"). Each remedy experiment has its own MADDPG runs; the paper's reading
 # is the published runs' (fig4_*, fig67_*: other sessions' code and floats, so only beside them).
-READINGS = (("paper's reading (receivers keep their Adam moments, critics as sent)", "tab:orange", "--"),
-            ("--share-optimizer-state", "tab:green", "-"),
-            ("both: --share-optimizer-state --critic-slots aligned", "tab:red", "-"))
+READINGS = (
+    ("paper's reading (receivers keep their Adam moments, critics as sent)", "tab:orange", "--"),
+    ("--share-optimizer-state", "tab:green", "-"),
+    ("both: --share-optimizer-state --critic-slots aligned", "tab:red", "-"),
+)
 
 
 def reading_runs(condition: str) -> list[tuple[str, str, str, str, str]]:
@@ -346,18 +392,26 @@ def reading_runs(condition: str) -> list[tuple[str, str, str, str, str]]:
     experiments' own MADDPG runs."""
     readings = next(readings for key, _, _, readings in stats.READING_CONDITIONS if key == condition)
     (paper, paper_color, paper_style), (optstate, opt_color, _), (both, both_color, _) = READINGS
-    shown = {"the paper's": (f"{paper} [published runs]", paper_color, paper_style),
-             "--share-optimizer-state": (optstate, opt_color, "-"), "both": (both, both_color, "-")}
+    shown = {
+        "the paper's": (f"{paper} [published runs]", paper_color, paper_style),
+        "--share-optimizer-state": (optstate, opt_color, "-"),
+        "both": (both, both_color, "-"),
+    }
     maddpg_experiment = readings["--share-optimizer-state"][2]
-    return [(maddpg_experiment, "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
-            *[(readings[name][0], readings[name][1], *shown[name]) for name in stats.READING_NAMES]]
+    return [
+        (maddpg_experiment, "MADDPG", "MADDPG", COLORS["MADDPG"], "-"),
+        *[(readings[name][0], readings[name][1], *shown[name]) for name in stats.READING_NAMES],
+    ]
 
 
 def plot_reading_curves(panels: list[tuple[str, str, str]], out_name: str, title: str) -> None:
     """panels: (condition, class, title). Mean over seeds with a 95% t interval, per reading."""
     rows = read_csv("curves.csv")
-    present = [(condition, class_name, panel_title) for condition, class_name, panel_title in panels
-               if any(r["experiment"] == f"remedy_{condition}" for r in rows)]
+    present = [
+        (condition, class_name, panel_title)
+        for condition, class_name, panel_title in panels
+        if any(r["experiment"] == f"remedy_{condition}" for r in rows)
+    ]
     if not present:
         print(f"skip {out_name}: no remedy curves in curves.csv")
         return
@@ -371,8 +425,11 @@ def plot_reading_curves(panels: list[tuple[str, str, str]], out_name: str, title
             if not points:
                 continue
             episodes = sorted(points)
-            per_seed = [np.array([points[e][s] for e in episodes]) for s in sorted(points[episodes[0]])
-                        if all(s in points[e] for e in episodes)]
+            per_seed = [
+                np.array([points[e][s] for e in episodes])
+                for s in sorted(points[episodes[0]])
+                if all(s in points[e] for e in episodes)
+            ]
             mean_band(ax, np.array(episodes), per_seed, shown, color, style)
         ax.set_title(panel_title, fontsize=10)
         ax.set_xlabel("episode")
@@ -390,10 +447,14 @@ def plot_reading_times(out_name: str = "fig56_readings_time.png") -> None:
     """Figs. 5 and 6 for the readings: whole-run time, MADDPG-PS over its condition's MADDPG run of the
     same seed, per seed and median, beside the paper's ratio."""
     rows = read_csv("runs.csv")
-    conditions = [("spread_n2", "N=2", PAPER_WHOLE_RUN_RATIO[2]), ("spread_n3", "N=3", PAPER_WHOLE_RUN_RATIO[3]),
-                  ("spread_n4", "N=4", PAPER_WHOLE_RUN_RATIO[4]), ("spread_n5", "N=5", PAPER_WHOLE_RUN_RATIO[5]),
-                  ("tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
-                  ("worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"])]
+    conditions = [
+        ("spread_n2", "N=2", PAPER_WHOLE_RUN_RATIO[2]),
+        ("spread_n3", "N=3", PAPER_WHOLE_RUN_RATIO[3]),
+        ("spread_n4", "N=4", PAPER_WHOLE_RUN_RATIO[4]),
+        ("spread_n5", "N=5", PAPER_WHOLE_RUN_RATIO[5]),
+        ("tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
+        ("worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"]),
+    ]
     present = [c for c in conditions if any(r["experiment"] == f"remedy_{c[0]}" for r in rows)]
     if not present:
         print(f"skip {out_name}: no remedy runs in runs.csv")
@@ -401,41 +462,59 @@ def plot_reading_times(out_name: str = "fig56_readings_time.png") -> None:
     fig, ax = plt.subplots(figsize=(10, 4))
     for k, (condition, _, paper) in enumerate(present):
         runs = reading_runs(condition)
-        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
-                  if r["experiment"] == runs[0][0] and r["label"] == "MADDPG"}
+        maddpg = {
+            r["seed"]: float(r["seconds_per_1000_episodes"])
+            for r in rows
+            if r["experiment"] == runs[0][0] and r["label"] == "MADDPG"
+        }
         for offset, (experiment, label, shown, color, _) in zip((-0.25, 0.0, 0.25), runs[1:]):
-            ratios = [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
-                      if r["experiment"] == experiment and r["label"] == label and r["seed"] in maddpg]
+            ratios = [
+                float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]]
+                for r in rows
+                if r["experiment"] == experiment and r["label"] == label and r["seed"] in maddpg
+            ]
             if experiment.startswith("fig"):  # the published runs' ratio is against their own MADDPG runs
                 ratios = stats.time_ratios(rows, experiment)
             if ratios:
                 ax.plot([k + offset] * len(ratios), ratios, ".", color=color, markersize=5)
-                ax.plot([k + offset - 0.1, k + offset + 0.1], [np.median(ratios)] * 2, "-", color=color, linewidth=2,
-                        label=shown if k == 0 else None)
+                ax.plot(
+                    [k + offset - 0.1, k + offset + 0.1],
+                    [np.median(ratios)] * 2,
+                    "-",
+                    color=color,
+                    linewidth=2,
+                    label=shown if k == 0 else None,
+                )
         ax.plot([k - 0.4, k + 0.4], [paper] * 2, "k--", linewidth=1, label="paper" if k == 0 else None)
     ax.axhline(1.0, color="gray", linewidth=0.5)
     ax.set_xticks(range(len(present)), [name for _, name, _ in present])
     ax.set_ylabel("MADDPG-PS / MADDPG whole-run time (same seed)")
     ax.legend(fontsize=7)
-    ax.set_title("Figs. 5 and 6 for each reading (dots: seeds; bars: medians; two runs at a time on 2 cores)",
-                 fontsize=10)
+    ax.set_title("Figs. 5 and 6 for each reading (dots: seeds; bars: medians; two runs at a time on 2 cores)", fontsize=10)
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
 
-MECHANISM_COLORS = {"MADDPG": "tab:blue", "MADDPG-PS": "tab:orange", "MADDPG-PS --share-optimizer-state": "tab:green",
-                    "MADDPG-PS both": "tab:red"}
-MECHANISM_TAGS = (("optimizer/param_step/actor/agent", "actor step size (L2)"),
-                  ("optimizer/moment_cosine/actor/agent", "actor: cos(Adam m before the step, gradient)"),
-                  ("optimizer/param_step/critic/agent", "critic step size (L2)"),
-                  ("optimizer/moment_cosine/critic/agent", "critic: cos(Adam m before the step, gradient)"),
-                  ("sharing/staleness/agent", "drawn agent: evolutions since its last step"))
+MECHANISM_COLORS = {
+    "MADDPG": "tab:blue",
+    "MADDPG-PS": "tab:orange",
+    "MADDPG-PS --share-optimizer-state": "tab:green",
+    "MADDPG-PS both": "tab:red",
+}
+MECHANISM_TAGS = (
+    ("optimizer/param_step/actor/agent", "actor step size (L2)"),
+    ("optimizer/moment_cosine/actor/agent", "actor: cos(Adam m before the step, gradient)"),
+    ("optimizer/param_step/critic/agent", "critic step size (L2)"),
+    ("optimizer/moment_cosine/critic/agent", "critic: cos(Adam m before the step, gradient)"),
+    ("sharing/staleness/agent", "drawn agent: evolutions since its last step"),
+)
 
 
-def mechanism_series(experiment: str = "mechanism_spread",
-                     window: int = 10) -> dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]]:
+def mechanism_series(
+    experiment: str = "mechanism_spread", window: int = 10
+) -> dict[tuple[str, str], tuple[np.ndarray, list[np.ndarray]]]:
     """A mechanism experiment's optimizer diagnostics from scalars.csv.gz: per (label, tag), the
     logged steps and, per seed, the values as a running mean over `window` points."""
     import gzip
@@ -455,14 +534,15 @@ def mechanism_series(experiment: str = "mechanism_spread",
     for (label, tag, _seed), values in sorted(points.items()):
         steps, ys = (np.array(column) for column in zip(*sorted(values)))
         smooth = np.convolve(ys, np.ones(window) / window, mode="valid")
-        xs, per_seed = series.setdefault((label, tag), (steps[window - 1:], []))
+        xs, per_seed = series.setdefault((label, tag), (steps[window - 1 :], []))
         length = min(len(xs), len(smooth), *(len(y) for y in per_seed)) if per_seed else min(len(xs), len(smooth))
         series[(label, tag)] = (xs[:length], [y[:length] for y in per_seed] + [smooth[:length]])
     return series
 
 
-def plot_mechanism(experiment: str = "mechanism_spread", out_name: str = "mechanism.png",
-                   scenario: str = "simple_spread N=3") -> None:
+def plot_mechanism(
+    experiment: str = "mechanism_spread", out_name: str = "mechanism.png", scenario: str = "simple_spread N=3"
+) -> None:
     series = mechanism_series(experiment)
     if not series:
         print(f"skipped {out_name}: no {experiment} scalars in benchmarks/results")
@@ -477,8 +557,11 @@ def plot_mechanism(experiment: str = "mechanism_spread", out_name: str = "mechan
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("environment step")
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"Why the optimizer state matters: {scenario}, the sharing class's updated agents at each logged "
-                 "policy evolution (running mean of 10 points)", fontsize=10)
+    fig.suptitle(
+        f"Why the optimizer state matters: {scenario}, the sharing class's updated agents at each logged "
+        "policy evolution (running mean of 10 points)",
+        fontsize=10,
+    )
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
@@ -487,30 +570,58 @@ def plot_mechanism(experiment: str = "mechanism_spread", out_name: str = "mechan
 
 if __name__ == "__main__":
     plot_speed()
-    plot_curves([("fig4_spread", "agent", "cooperative navigation, N=3"),
-                 ("fig4_tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
-                 ("fig4_worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries")],
-                "fig4_curves.png", "Fig. 4: MADDPG vs MADDPG-PS")
-    plot_time_bars([("fig4_spread", "navigation N=3", PAPER_FIG5_RATIO["fig4_spread"]),
-                    ("fig4_tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
-                    ("fig4_worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"])],
-                   "fig5_time.png", "Fig. 5: training time on the three scenarios")
-    plot_time_bars([(experiment, f"N={n}", PAPER_WHOLE_RUN_RATIO[n]) for n, experiment in
-                    ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))],
-                   "fig6_time.png", "Fig. 6: cooperative navigation, training time against N")
-    plot_curves([(experiment, "agent", f"cooperative navigation, N={n}") for n, experiment in
-                 ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))],
-                "fig7_curves.png", "Fig. 7: cooperative navigation with N agents")
+    plot_curves(
+        [
+            ("fig4_spread", "agent", "cooperative navigation, N=3"),
+            ("fig4_tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
+            ("fig4_worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries"),
+        ],
+        "fig4_curves.png",
+        "Fig. 4: MADDPG vs MADDPG-PS",
+    )
+    plot_time_bars(
+        [
+            ("fig4_spread", "navigation N=3", PAPER_FIG5_RATIO["fig4_spread"]),
+            ("fig4_tag", "predator-prey", PAPER_FIG5_RATIO["fig4_tag"]),
+            ("fig4_worldcomm", "chasing", PAPER_FIG5_RATIO["fig4_worldcomm"]),
+        ],
+        "fig5_time.png",
+        "Fig. 5: training time on the three scenarios",
+    )
+    plot_time_bars(
+        [
+            (experiment, f"N={n}", PAPER_WHOLE_RUN_RATIO[n])
+            for n, experiment in ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))
+        ],
+        "fig6_time.png",
+        "Fig. 6: cooperative navigation, training time against N",
+    )
+    plot_curves(
+        [
+            (experiment, "agent", f"cooperative navigation, N={n}")
+            for n, experiment in ((2, "fig67_spread_n2"), (3, "fig4_spread"), (4, "fig67_spread_n4"), (5, "fig67_spread_n5"))
+        ],
+        "fig7_curves.png",
+        "Fig. 7: cooperative navigation with N agents",
+    )
     plot_time_n()
     plot_ablation()
     plot_gap()
     plot_default_60k()
     plot_mechanism()
     plot_mechanism("mechanism_worldcomm", "mechanism_worldcomm.png", "chasing, the good agents")
-    plot_reading_curves([("spread_n3", "agent", "cooperative navigation, N=3"),
-                         ("tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
-                         ("worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries")],
-                        "fig4_readings.png", "Fig. 4 for each reading of MADDPG-PS")
-    plot_reading_curves([(f"spread_n{n}", "agent", f"cooperative navigation, N={n}") for n in (2, 3, 4, 5)],
-                        "fig7_readings.png", "Fig. 7 for each reading of MADDPG-PS")
+    plot_reading_curves(
+        [
+            ("spread_n3", "agent", "cooperative navigation, N=3"),
+            ("tag", "adversary", "predator-prey: adversaries (PS) vs 1 prey"),
+            ("worldcomm", "agent", "chasing: 2 good agents (PS) vs 4 adversaries"),
+        ],
+        "fig4_readings.png",
+        "Fig. 4 for each reading of MADDPG-PS",
+    )
+    plot_reading_curves(
+        [(f"spread_n{n}", "agent", f"cooperative navigation, N={n}") for n in (2, 3, 4, 5)],
+        "fig7_readings.png",
+        "Fig. 7 for each reading of MADDPG-PS",
+    )
     plot_reading_times()

@@ -73,8 +73,7 @@ def floor_seconds(env_id: str, n_agents: int, episodes: int, max_cycles: int, se
 def run_child(command: list[str]) -> tuple[str, int]:
     """Run a command with one thread; its stdout and its own peak resident set in bytes."""
     with tempfile.TemporaryFile("w+") as out:
-        process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-                                   env=one_thread_env())
+        process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=one_thread_env())
         _, status, usage = os.wait4(process.pid, 0)
         process.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
@@ -85,8 +84,10 @@ def run_child(command: list[str]) -> tuple[str, int]:
 
 
 def run_floor(args: argparse.Namespace, n_agents: int, backend: str) -> dict:
-    code = (f"import sys; sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); import speed; "
-            f"print(speed.floor_seconds({args.env!r}, {n_agents}, {args.episodes}, {args.max_cycles}, 0, {backend!r}))")
+    code = (
+        f"import sys; sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); import speed; "
+        f"print(speed.floor_seconds({args.env!r}, {n_agents}, {args.episodes}, {args.max_cycles}, 0, {backend!r}))"
+    )
     text, _ = run_child([sys.executable, "-c", code])
     seconds = float(text.strip().splitlines()[-1])
     return {"wall_seconds": seconds, "seconds_per_1000_episodes": seconds / args.episodes * 1000}
@@ -138,16 +139,38 @@ finally:
 """
 
 
-def run_script(args: argparse.Namespace, script: str, n_agents: int, extra: list[str],
-               episodes: int | None = None, learning_starts: int | None = None, time_env: bool = False) -> dict:
+def run_script(
+    args: argparse.Namespace,
+    script: str,
+    n_agents: int,
+    extra: list[str],
+    episodes: int | None = None,
+    learning_starts: int | None = None,
+    time_env: bool = False,
+) -> dict:
     episodes = episodes or args.episodes
     with tempfile.TemporaryDirectory() as out_dir:
-        argv = [os.path.join(ROOT, script), "--env", args.env, "--n-agents", str(n_agents),
-                "--total-episodes", str(episodes), "--learning-starts", str(learning_starts or args.learning_starts),
-                "--max-cycles", str(args.max_cycles), "--torch-threads", "1", "--output-dir", out_dir,
-                "--print-every", str(episodes), *extra]
-        command = ([sys.executable, "-c", TIMED_CHILD.format(root=ROOT, argv=argv)] if time_env
-                   else [sys.executable, *argv])
+        argv = [
+            os.path.join(ROOT, script),
+            "--env",
+            args.env,
+            "--n-agents",
+            str(n_agents),
+            "--total-episodes",
+            str(episodes),
+            "--learning-starts",
+            str(learning_starts or args.learning_starts),
+            "--max-cycles",
+            str(args.max_cycles),
+            "--torch-threads",
+            "1",
+            "--output-dir",
+            out_dir,
+            "--print-every",
+            str(episodes),
+            *extra,
+        ]
+        command = [sys.executable, "-c", TIMED_CHILD.format(root=ROOT, argv=argv)] if time_env else [sys.executable, *argv]
         text, peak_rss = run_child(command)
         (run,) = os.listdir(out_dir)
         with open(os.path.join(out_dir, run, "summary.json")) as f:
@@ -182,20 +205,30 @@ def memory_report(args: argparse.Namespace) -> list[dict]:
         # the check: a run that fills a smaller buffer, against the same prediction
         capacity = args.validate_buffer
         episodes = capacity // args.max_cycles + 40
-        filled = run_script(args, "maddpg.py", n_agents, ["--buffer-size", str(capacity)], episodes=episodes,
-                            learning_starts=1024)
-        row = {"n_agents": n_agents, "buffer_row_bytes": row_bytes, "buffer_full_bytes": full,
-               "short_run_peak_rss_bytes": short["peak_rss_bytes"], "without_buffer_bytes": base,
-               "default_run_peak_rss_bytes": base + full,
-               "default_run_peak_rss_with_checkpoint_buffer_bytes": base + 2 * full,
-               "check_buffer_size": capacity, "check_predicted_peak_rss_bytes": base + capacity * row_bytes,
-               "check_measured_peak_rss_bytes": filled["peak_rss_bytes"]}
+        filled = run_script(
+            args, "maddpg.py", n_agents, ["--buffer-size", str(capacity)], episodes=episodes, learning_starts=1024
+        )
+        row = {
+            "n_agents": n_agents,
+            "buffer_row_bytes": row_bytes,
+            "buffer_full_bytes": full,
+            "short_run_peak_rss_bytes": short["peak_rss_bytes"],
+            "without_buffer_bytes": base,
+            "default_run_peak_rss_bytes": base + full,
+            "default_run_peak_rss_with_checkpoint_buffer_bytes": base + 2 * full,
+            "check_buffer_size": capacity,
+            "check_predicted_peak_rss_bytes": base + capacity * row_bytes,
+            "check_measured_peak_rss_bytes": filled["peak_rss_bytes"],
+        }
         rows.append(row)
-        gib = 2 ** 30
-        print(f"N={n_agents}: buffer row {row_bytes} B, full buffer {full / gib:.2f} GiB; a default run peaks at about "
-              f"{(base + full) / gib:.2f} GiB ({(base + 2 * full) / gib:.2f} GiB while --checkpoint-buffer copies it); "
-              f"check with --buffer-size {capacity}: predicted {row['check_predicted_peak_rss_bytes'] / gib:.3f} GiB, "
-              f"measured {filled['peak_rss_bytes'] / gib:.3f} GiB", flush=True)
+        gib = 2**30
+        print(
+            f"N={n_agents}: buffer row {row_bytes} B, full buffer {full / gib:.2f} GiB; a default run peaks at about "
+            f"{(base + full) / gib:.2f} GiB ({(base + 2 * full) / gib:.2f} GiB while --checkpoint-buffer copies it); "
+            f"check with --buffer-size {capacity}: predicted {row['check_predicted_peak_rss_bytes'] / gib:.3f} GiB, "
+            f"measured {filled['peak_rss_bytes'] / gib:.3f} GiB",
+            flush=True,
+        )
     return rows
 
 
@@ -226,8 +259,7 @@ def main() -> None:
         rows = memory_report(args)
         path = os.path.join(results_dir, f"speed_{args.tag or 'memory'}.json")
         with open(path, "w") as f:
-            json.dump({"command": command, "machine": machine, "date": time.strftime("%Y-%m-%d"), "memory": rows}, f,
-                      indent=2)
+            json.dump({"command": command, "machine": machine, "date": time.strftime("%Y-%m-%d"), "memory": rows}, f, indent=2)
         print(f"written {path}")
         return
 
@@ -243,9 +275,15 @@ def main() -> None:
                 else:
                     result = run_script(args, "maddpg_ps.py", n_agents, args.ps_args.split())
                 rows.append({"n_agents": n_agents, "repeat": repeat, "kind": kind, **result})
-                print(f"N={n_agents} repeat {repeat} {kind:16s} {result['seconds_per_1000_episodes']:7.2f} s/1000 ep"
-                      + (f"  policy evolution {result['policy_evolution_seconds'] / args.episodes * 1000:6.2f}"
-                         if "policy_evolution_seconds" in result else ""), flush=True)
+                print(
+                    f"N={n_agents} repeat {repeat} {kind:16s} {result['seconds_per_1000_episodes']:7.2f} s/1000 ep"
+                    + (
+                        f"  policy evolution {result['policy_evolution_seconds'] / args.episodes * 1000:6.2f}"
+                        if "policy_evolution_seconds" in result
+                        else ""
+                    ),
+                    flush=True,
+                )
 
     def per_repeat(n: int, kind: str, key: str) -> list[float]:
         return [r[key] for r in rows if r["n_agents"] == n and r["kind"] == kind]
@@ -261,25 +299,30 @@ def main() -> None:
         counts = per_repeat(n, "maddpg", "policy_evolutions")
         # per policy evolution, then as 250 of them (1000 episodes of 25 steps, one every 100 steps)
         entry["maddpg_policy_evolution_s_per_1000_episodes"] = median_range(
-            [e / c * steps / 100 / args.episodes * 1000 for e, c in zip(evolution, counts)])
+            [e / c * steps / 100 / args.episodes * 1000 for e, c in zip(evolution, counts)]
+        )
         entry["maddpg_ms_per_agent_update"] = median_range([e / c / n * 1000 for e, c in zip(evolution, counts)])
         if "floor_fast" in kinds:
             for floor in FLOORS:
                 entry[f"maddpg_over_{floor}"] = median_range(ratios(walls, per_repeat(n, floor, "wall_seconds")))
             # across processes: the run against the fast floor's separate run (noisy)
             entry["acting_storing_logging_us_per_step_vs_floor"] = median_range(
-                [(w - e - f) / steps * 1e6 for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds"))])
+                [(w - e - f) / steps * 1e6 for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds"))]
+            )
             entry["maddpg_breakdown_s_per_1000"] = {
                 "env_floor_fast": statistics.median(per_repeat(n, "floor_fast", "wall_seconds")) / args.episodes * 1000,
                 "policy_evolution": statistics.median(evolution) / args.episodes * 1000,
                 "acting_buffer_logging": statistics.median(
-                    w - e - f for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds")))
-                / args.episodes * 1000,
+                    w - e - f for w, e, f in zip(walls, evolution, per_repeat(n, "floor_fast", "wall_seconds"))
+                )
+                / args.episodes
+                * 1000,
             }
         # within the run's own process: its wall time less its policy evolutions and its env's step()
         # and reset() (TIMED_CHILD)
         entry["acting_storing_logging_us_per_step"] = median_range(
-            [(w - e - v) / steps * 1e6 for w, e, v in zip(walls, evolution, per_repeat(n, "maddpg", "env_seconds"))])
+            [(w - e - v) / steps * 1e6 for w, e, v in zip(walls, evolution, per_repeat(n, "maddpg", "env_seconds"))]
+        )
         entry["maddpg_env_s_per_1000"] = statistics.median(per_repeat(n, "maddpg", "env_seconds")) / args.episodes * 1000
         if args.ps:
             ps_walls = per_repeat(n, "maddpg_ps", "wall_seconds")
@@ -294,8 +337,19 @@ def main() -> None:
     tag = args.tag or ("ps" if args.ps else "maddpg") + "_" + "_".join(map(str, args.n_agents))
     path = os.path.join(results_dir, f"speed_{tag}.json")
     with open(path, "w") as f:
-        json.dump({"command": command, "machine": machine, "date": time.strftime("%Y-%m-%d"), "episodes": args.episodes,
-                   "learning_starts": args.learning_starts, "summary": report, "runs": rows}, f, indent=2)
+        json.dump(
+            {
+                "command": command,
+                "machine": machine,
+                "date": time.strftime("%Y-%m-%d"),
+                "episodes": args.episodes,
+                "learning_starts": args.learning_starts,
+                "summary": report,
+                "runs": rows,
+            },
+            f,
+            indent=2,
+        )
     print(f"written {path}")
 
 

@@ -23,8 +23,14 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import mpe_utils  # noqa: E402  the scenarios' reward structure, for I9's cells of the second rule
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
-PAPER_TIME_SAVING = {"fig4_spread": 13.5, "fig4_tag": 17.1, "fig4_worldcomm": 14.0,
-                     "fig67_spread_n2": 5.8, "fig67_spread_n4": 19.9, "fig67_spread_n5": 22.0}
+PAPER_TIME_SAVING = {
+    "fig4_spread": 13.5,
+    "fig4_tag": 17.1,
+    "fig4_worldcomm": 14.0,
+    "fig67_spread_n2": 5.8,
+    "fig67_spread_n4": 19.9,
+    "fig67_spread_n5": 22.0,
+}
 
 
 def welch(a: list[float], b: list[float]) -> dict:
@@ -34,12 +40,24 @@ def welch(a: list[float], b: list[float]) -> dict:
 
     diff = statistics.mean(b) - statistics.mean(a)
     if statistics.variance(a) == 0 and statistics.variance(b) == 0:  # scipy says nan; nothing to test
-        return {"diff": diff, "t": 0.0, "dof": float(len(a) + len(b) - 2), "p": 1.0 if diff == 0 else 0.0,
-                "low": diff, "high": diff}
+        return {
+            "diff": diff,
+            "t": 0.0,
+            "dof": float(len(a) + len(b) - 2),
+            "p": 1.0 if diff == 0 else 0.0,
+            "low": diff,
+            "high": diff,
+        }
     result = scipy_stats.ttest_ind(b, a, equal_var=False)
     interval = result.confidence_interval(0.95)
-    return {"diff": diff, "t": float(result.statistic), "dof": float(result.df),
-            "p": float(result.pvalue), "low": float(interval.low), "high": float(interval.high)}
+    return {
+        "diff": diff,
+        "t": float(result.statistic),
+        "dof": float(result.df),
+        "p": float(result.pvalue),
+        "low": float(interval.low),
+        "high": float(interval.high),
+    }
 
 
 def loglog_slope(xs: list[float], ys: list[float]) -> float:
@@ -69,10 +87,16 @@ def maddpg_window_returns(curves: list[dict], episodes: int) -> list[float]:
 
 def time_ratios(rows: list[dict], experiment: str) -> list[float]:
     """Whole-run seconds per 1000 episodes, MADDPG-PS over MADDPG of the same seed."""
-    maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
-              if r["experiment"] == experiment and r["label"] == "MADDPG"}
-    return [float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]] for r in rows
-            if r["experiment"] == experiment and r["label"] == "MADDPG-PS" and r["seed"] in maddpg]
+    maddpg = {
+        r["seed"]: float(r["seconds_per_1000_episodes"])
+        for r in rows
+        if r["experiment"] == experiment and r["label"] == "MADDPG"
+    }
+    return [
+        float(r["seconds_per_1000_episodes"]) / maddpg[r["seed"]]
+        for r in rows
+        if r["experiment"] == experiment and r["label"] == "MADDPG-PS" and r["seed"] in maddpg
+    ]
 
 
 def fmt_welch(a: list[float], b: list[float]) -> str:
@@ -85,21 +109,33 @@ def fmt_welch(a: list[float], b: list[float]) -> str:
 
 def time_ratio_lines(rows: list[dict]) -> list[str]:
     """Whole-run seconds per 1000 episodes, MADDPG-PS over MADDPG of the same seed, per experiment."""
-    lines = ["## Time, MADDPG-PS / MADDPG, against the paper", "",
-             "Seconds per 1000 episodes of the whole run; the ratio is taken per seed (same seed, same scenario),",
-             "then its median and range over seeds. The sweep ran two runs at a time on two cores.", "",
-             "| experiment | seeds | MADDPG s/1000 ep (median) | MADDPG-PS s/1000 ep (median) | ratio, median [range] | paper |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Time, MADDPG-PS / MADDPG, against the paper",
+        "",
+        "Seconds per 1000 episodes of the whole run; the ratio is taken per seed (same seed, same scenario),",
+        "then its median and range over seeds. The sweep ran two runs at a time on two cores.",
+        "",
+        "| experiment | seeds | MADDPG s/1000 ep (median) | MADDPG-PS s/1000 ep (median) | ratio, median [range] | paper |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for experiment, paper in PAPER_TIME_SAVING.items():
-        maddpg = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
-                  if r["experiment"] == experiment and r["label"] == "MADDPG"}
-        ps = {r["seed"]: float(r["seconds_per_1000_episodes"]) for r in rows
-              if r["experiment"] == experiment and r["label"] == "MADDPG-PS"}
+        maddpg = {
+            r["seed"]: float(r["seconds_per_1000_episodes"])
+            for r in rows
+            if r["experiment"] == experiment and r["label"] == "MADDPG"
+        }
+        ps = {
+            r["seed"]: float(r["seconds_per_1000_episodes"])
+            for r in rows
+            if r["experiment"] == experiment and r["label"] == "MADDPG-PS"
+        }
         ratios = time_ratios(rows, experiment)
         if ratios:
-            lines.append(f"| {experiment} | {len(ratios)} | {statistics.median(maddpg.values()):.1f} | "
-                         f"{statistics.median(ps.values()):.1f} | {statistics.median(ratios):.3f} "
-                         f"[{min(ratios):.3f}-{max(ratios):.3f}] | {1 - paper / 100:.3f} ({paper}% less) |")
+            lines.append(
+                f"| {experiment} | {len(ratios)} | {statistics.median(maddpg.values()):.1f} | "
+                f"{statistics.median(ps.values()):.1f} | {statistics.median(ratios):.3f} "
+                f"[{min(ratios):.3f}-{max(ratios):.3f}] | {1 - paper / 100:.3f} ({paper}% less) |"
+            )
     return lines + [""]
 
 
@@ -112,28 +148,39 @@ def time_n_lines(rows: list[dict]) -> list[str]:
     by_n: dict[int, dict[str, dict]] = defaultdict(dict)
     for r in runs:
         by_n[int(r["n_agents"])][r["label"]] = r
-    lines = ["## time_n: time against the number of agents (simple_spread, one seed, "
-             f"{runs[0]['episodes']} episodes, learning from step 1024)", "",
-             "| N | MADDPG policy evolution s/1000 ep | MADDPG-PS policy evolution | ratio (1/N) | MADDPG whole run | MADDPG-PS whole run | ratio |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## time_n: time against the number of agents (simple_spread, one seed, "
+        f"{runs[0]['episodes']} episodes, learning from step 1024)",
+        "",
+        "| N | MADDPG policy evolution s/1000 ep | MADDPG-PS policy evolution | ratio (1/N) | MADDPG whole run | MADDPG-PS whole run | ratio |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     both = sorted(n for n, labels in by_n.items() if {"MADDPG", "MADDPG-PS"} <= set(labels))
     for n in both:
         m, p = by_n[n]["MADDPG"], by_n[n]["MADDPG-PS"]
         pe_m, pe_p = per(m, "policy_evolution_seconds"), per(p, "policy_evolution_seconds")
         wall_m, wall_p = float(m["seconds_per_1000_episodes"]), float(p["seconds_per_1000_episodes"])
-        lines.append(f"| {n} | {pe_m:.1f} | {pe_p:.1f} | {pe_p / pe_m:.2f} ({1 / n:.2f}) | {wall_m:.1f} | {wall_p:.1f} | "
-                     f"{wall_p / wall_m:.2f} |")
+        lines.append(
+            f"| {n} | {pe_m:.1f} | {pe_p:.1f} | {pe_p / pe_m:.2f} ({1 / n:.2f}) | {wall_m:.1f} | {wall_p:.1f} | "
+            f"{wall_p / wall_m:.2f} |"
+        )
     if len(both) >= 2:
         lines += [""]
         for label in ("MADDPG", "MADDPG-PS"):
             pe = [per(by_n[n][label], "policy_evolution_seconds") for n in both]
             wall = [float(by_n[n][label]["seconds_per_1000_episodes"]) for n in both]
-            lines.append(f"- {label}: policy evolution grows as N^{loglog_slope(both, pe):.2f}, the whole run as "
-                         f"N^{loglog_slope(both, wall):.2f} (least squares on log-log, N = {both[0]}..{both[-1]})")
-        ratio = [per(by_n[n]["MADDPG-PS"], "policy_evolution_seconds") / per(by_n[n]["MADDPG"], "policy_evolution_seconds")
-                 for n in both]
-        lines.append(f"- policy evolution, MADDPG-PS / MADDPG: as N^{loglog_slope(both, ratio):.2f} "
-                     "(the cost model, Eq. (2) / Eq. (1): N^-1)")
+            lines.append(
+                f"- {label}: policy evolution grows as N^{loglog_slope(both, pe):.2f}, the whole run as "
+                f"N^{loglog_slope(both, wall):.2f} (least squares on log-log, N = {both[0]}..{both[-1]})"
+            )
+        ratio = [
+            per(by_n[n]["MADDPG-PS"], "policy_evolution_seconds") / per(by_n[n]["MADDPG"], "policy_evolution_seconds")
+            for n in both
+        ]
+        lines.append(
+            f"- policy evolution, MADDPG-PS / MADDPG: as N^{loglog_slope(both, ratio):.2f} "
+            "(the cost model, Eq. (2) / Eq. (1): N^-1)"
+        )
     return lines + [""]
 
 
@@ -148,18 +195,25 @@ def ablation_lines(rows: list[dict], curves: list[dict]) -> list[str]:
     final = lambda label: [float(r["final_return_agent"]) for r in runs if r["label"] == label]  # noqa: E731
     maddpg = maddpg_window_returns(curves, episodes)
     defaults = final("MADDPG-PS defaults")
-    lines = [f"## ablation: final return per agent (episodes {episodes - 999}-{episodes}), simple_spread N=3", "",
-             "| configuration | seeds | final return (mean +/- std) | minus MADDPG-PS defaults [95%], Welch | minus MADDPG [95%], Welch |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [
+        f"## ablation: final return per agent (episodes {episodes - 999}-{episodes}), simple_spread N=3",
+        "",
+        "| configuration | seeds | final return (mean +/- std) | minus MADDPG-PS defaults [95%], Welch | minus MADDPG [95%], Welch |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
     if maddpg:
-        lines.append(f"| MADDPG (fig4_spread runs, same episodes) | {len(maddpg)} | {statistics.mean(maddpg):.2f} +/- "
-                     f"{sd(maddpg):.2f} | | |")
+        lines.append(
+            f"| MADDPG (fig4_spread runs, same episodes) | {len(maddpg)} | {statistics.mean(maddpg):.2f} +/- "
+            f"{sd(maddpg):.2f} | | |"
+        )
     for label in dict.fromkeys(r["label"] for r in runs):
         values = final(label)
         versus_defaults = "" if label == "MADDPG-PS defaults" else fmt_welch(defaults, values)
-        lines.append(f"| {label} | {len(values)} | {statistics.mean(values):.2f} +/- {sd(values):.2f} | "
-                     f"{versus_defaults} | {fmt_welch(maddpg, values) if maddpg else 'n/a'} |")
+        lines.append(
+            f"| {label} | {len(values)} | {statistics.mean(values):.2f} +/- {sd(values):.2f} | "
+            f"{versus_defaults} | {fmt_welch(maddpg, values) if maddpg else 'n/a'} |"
+        )
     return lines + [""]
 
 
@@ -171,12 +225,16 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
         return []
     episodes = int(runs[0]["episodes"])
     sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
-    lines = [f"## ablation_schedule: the schedule with its remainder carried (simple_spread N=3, {episodes} episodes)", "",
-             "Final return per agent (last 1000 episodes), mean +/- std over seeds; shares per policy evolution from",
-             "summary.json; the ablation's rows of the same flags ran with the remainder dropped (one share per evolution for any",
-             "interval from 51 to 100 steps).", "",
-             "| configuration | seeds | final return | shares per policy evolution | remainder dropped (ablation) |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [
+        f"## ablation_schedule: the schedule with its remainder carried (simple_spread N=3, {episodes} episodes)",
+        "",
+        "Final return per agent (last 1000 episodes), mean +/- std over seeds; shares per policy evolution from",
+        "summary.json; the ablation's rows of the same flags ran with the remainder dropped (one share per evolution for any",
+        "interval from 51 to 100 steps).",
+        "",
+        "| configuration | seeds | final return | shares per policy evolution | remainder dropped (ablation) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     # the same flags with the remainder dropped: the linear default; and the constant 100 for comparison
     before = {"MADDPG-PS linear 100->50, remainder carried": "MADDPG-PS defaults"}
     old: dict[str, list[float]] = defaultdict(list)
@@ -188,14 +246,21 @@ def ablation_schedule_lines(rows: list[dict]) -> list[str]:
         final = [float(r["final_return_agent"]) for r in mine]
         per = [float(r["shares_agent"]) / float(r["policy_evolutions"]) for r in mine if r.get("shares_agent")]
         reference = old.get(before.get(label, ""), [])
-        versus = (f"{statistics.mean(reference):.2f} +/- {sd(reference):.2f}; carried minus before: "
-                  f"{fmt_welch(reference, final)}") if reference else ""
-        lines.append(f"| {label} | {len(final)} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
-                     f"{statistics.mean(per) if per else float('nan'):.3f} | {versus} |")
+        versus = (
+            (f"{statistics.mean(reference):.2f} +/- {sd(reference):.2f}; carried minus before: {fmt_welch(reference, final)}")
+            if reference
+            else ""
+        )
+        lines.append(
+            f"| {label} | {len(final)} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
+            f"{statistics.mean(per) if per else float('nan'):.3f} | {versus} |"
+        )
     constant = old.get("MADDPG-PS --share-schedule constant", [])
     if constant:
-        lines.append(f"| (ablation) constant 100, one share per evolution | {len(constant)} | "
-                     f"{statistics.mean(constant):.2f} +/- {sd(constant):.2f} | 1.000 | |")
+        lines.append(
+            f"| (ablation) constant 100, one share per evolution | {len(constant)} | "
+            f"{statistics.mean(constant):.2f} +/- {sd(constant):.2f} | 1.000 | |"
+        )
     return lines + [""]
 
 
@@ -220,48 +285,152 @@ class Condition:
 
 
 GAP_CONDITIONS = [
-    Condition("published (fig4_spread): mpe2 reward, share remainder dropped", "fig4_spread", "fig4_spread", short="published N=3"),
-    Condition("schedule with its remainder carried (1 -> 2 shares per evolution)", "gap_spread_schedule", "gap_spread_schedule", short="remainder carried"),
-    Condition("the paper's reward: the original's shared reward", "gap_spread_team", "gap_spread_team", team=True, short="shared reward"),
-    Condition("shared reward, the paper's 60000 episodes", "gap_spread60k_team", "gap_spread60k_team", team=True, short="shared reward, 60000 ep"),
-    Condition("shared reward, 60000 episodes, --share-optimizer-state", "gap_spread60k_team_optstate",
-              "gap_spread60k_team", team=True, paired=False, short="shared reward, 60000 ep, optimizer state"),
-    Condition("shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True, short="shared reward, N=5"),
-    Condition("published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5, short="published N=5"),
+    Condition(
+        "published (fig4_spread): mpe2 reward, share remainder dropped", "fig4_spread", "fig4_spread", short="published N=3"
+    ),
+    Condition(
+        "schedule with its remainder carried (1 -> 2 shares per evolution)",
+        "gap_spread_schedule",
+        "gap_spread_schedule",
+        short="remainder carried",
+    ),
+    Condition(
+        "the paper's reward: the original's shared reward",
+        "gap_spread_team",
+        "gap_spread_team",
+        team=True,
+        short="shared reward",
+    ),
+    Condition(
+        "shared reward, the paper's 60000 episodes",
+        "gap_spread60k_team",
+        "gap_spread60k_team",
+        team=True,
+        short="shared reward, 60000 ep",
+    ),
+    Condition(
+        "shared reward, 60000 episodes, --share-optimizer-state",
+        "gap_spread60k_team_optstate",
+        "gap_spread60k_team",
+        team=True,
+        paired=False,
+        short="shared reward, 60000 ep, optimizer state",
+    ),
+    Condition(
+        "shared reward, N=5", "gap_spread_n5_team", "gap_spread_n5_team", n_agents=5, team=True, short="shared reward, N=5"
+    ),
+    Condition(
+        "published N=5 (fig67_spread_n5): mpe2 reward", "fig67_spread_n5", "fig67_spread_n5", n_agents=5, short="published N=5"
+    ),
     Condition("--agent-id (mpe2 reward), both methods", "gap_spread_agentid", "gap_spread_agentid", short="--agent-id"),
-    Condition("--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule", paired=False, short="--share-optimizer-state"),
-    Condition("--train-every 33: as many updates per step as MADDPG", "gap_spread_train33", "gap_spread_schedule", paired=False, short="--train-every 33"),
-    Condition("published chasing (fig4_worldcomm), good agents", "fig4_worldcomm", "fig4_worldcomm", n_agents=6, short="published chasing"),
-    Condition("chasing, --critic-slots aligned, good agents", "gap_worldcomm_aligned", "fig4_worldcomm", n_agents=6,
-              same_session=False, short="chasing, aligned critics"),
+    Condition(
+        "--share-optimizer-state", "gap_spread_optstate", "gap_spread_schedule", paired=False, short="--share-optimizer-state"
+    ),
+    Condition(
+        "--train-every 33: as many updates per step as MADDPG",
+        "gap_spread_train33",
+        "gap_spread_schedule",
+        paired=False,
+        short="--train-every 33",
+    ),
+    Condition(
+        "published chasing (fig4_worldcomm), good agents",
+        "fig4_worldcomm",
+        "fig4_worldcomm",
+        n_agents=6,
+        short="published chasing",
+    ),
+    Condition(
+        "chasing, --critic-slots aligned, good agents",
+        "gap_worldcomm_aligned",
+        "fig4_worldcomm",
+        n_agents=6,
+        same_session=False,
+        short="chasing, aligned critics",
+    ),
 ]
 # The remedy on the paper's matrix: receivers take the sender's Adam moments (--share-optimizer-state),
 # alone and with the aligned critic slots (--critic-slots aligned, "both"). The both-remedy runs
 # are MADDPG-PS only: their MADDPG reference is the same condition's remedy_* runs (same code and
 # seeds: bit-identical returns), so their time ratio is not a paired one.
 REMEDY_CONDITIONS = [
-    *[c for n in (2, 3, 4, 5) for c in (
-        Condition(f"cooperative navigation N={n}, --share-optimizer-state", f"remedy_spread_n{n}", f"remedy_spread_n{n}",
-                  n_agents=n, short=f"N={n}"),
-        Condition(f"cooperative navigation N={n}, both", f"remedy_both_spread_n{n}", f"remedy_spread_n{n}", n_agents=n,
-                  paired=False, short=f"N={n}, both"))],
-    Condition("predator-prey (the predators share), --share-optimizer-state", "remedy_tag", "remedy_tag",
-              class_name="adversary", n_agents=4, short="predator-prey"),
-    Condition("predator-prey, both", "remedy_both_tag", "remedy_tag", class_name="adversary", n_agents=4, paired=False,
-              short="predator-prey, both"),
-    *[Condition(f"chasing (the good agents share), {what}", "remedy_worldcomm", "remedy_worldcomm", n_agents=6,
-                ps_label=f"MADDPG-PS {label}", short=f"chasing, {what}")
-      for what, label in (("--share-optimizer-state", "--share-optimizer-state"),
-                          ("--critic-slots aligned", "--critic-slots aligned"), ("both", "both"))],
-    Condition("shared reward, the paper's 60000 episodes, both (the default)", "remedy_spread60k_team",
-              "remedy_spread60k_team", team=True, short="60000 ep, shared reward"),
-    Condition("shared reward, the paper's 60000 episodes, --share-optimizer-state (a follow-up)",
-              "remedy_spread60k_team_optstate", "remedy_spread60k_team", team=True, paired=False,
-              short="60000 ep, shared reward, optimizer state"),
+    *[
+        c
+        for n in (2, 3, 4, 5)
+        for c in (
+            Condition(
+                f"cooperative navigation N={n}, --share-optimizer-state",
+                f"remedy_spread_n{n}",
+                f"remedy_spread_n{n}",
+                n_agents=n,
+                short=f"N={n}",
+            ),
+            Condition(
+                f"cooperative navigation N={n}, both",
+                f"remedy_both_spread_n{n}",
+                f"remedy_spread_n{n}",
+                n_agents=n,
+                paired=False,
+                short=f"N={n}, both",
+            ),
+        )
+    ],
+    Condition(
+        "predator-prey (the predators share), --share-optimizer-state",
+        "remedy_tag",
+        "remedy_tag",
+        class_name="adversary",
+        n_agents=4,
+        short="predator-prey",
+    ),
+    Condition(
+        "predator-prey, both",
+        "remedy_both_tag",
+        "remedy_tag",
+        class_name="adversary",
+        n_agents=4,
+        paired=False,
+        short="predator-prey, both",
+    ),
+    *[
+        Condition(
+            f"chasing (the good agents share), {what}",
+            "remedy_worldcomm",
+            "remedy_worldcomm",
+            n_agents=6,
+            ps_label=f"MADDPG-PS {label}",
+            short=f"chasing, {what}",
+        )
+        for what, label in (
+            ("--share-optimizer-state", "--share-optimizer-state"),
+            ("--critic-slots aligned", "--critic-slots aligned"),
+            ("both", "both"),
+        )
+    ],
+    Condition(
+        "shared reward, the paper's 60000 episodes, both (the default)",
+        "remedy_spread60k_team",
+        "remedy_spread60k_team",
+        team=True,
+        short="60000 ep, shared reward",
+    ),
+    Condition(
+        "shared reward, the paper's 60000 episodes, --share-optimizer-state (a follow-up)",
+        "remedy_spread60k_team_optstate",
+        "remedy_spread60k_team",
+        team=True,
+        paired=False,
+        short="60000 ep, shared reward, optimizer state",
+    ),
 ]
-GAP_METRICS = {"simple_spread": [("eval_mean_min_dist_sum_per_step", "distance"), ("eval_collisions_per_episode", "collisions"),
-                                 ("eval_mean_occupied_landmarks_per_step", "occupied")],
-               "simple_world_comm": [("eval_touches_per_episode", "touches")]}
+GAP_METRICS = {
+    "simple_spread": [
+        ("eval_mean_min_dist_sum_per_step", "distance"),
+        ("eval_collisions_per_episode", "collisions"),
+        ("eval_mean_occupied_landmarks_per_step", "occupied"),
+    ],
+    "simple_world_comm": [("eval_touches_per_episode", "touches")],
+}
 
 
 def mean_interval(values: list[float]) -> tuple[float, float, float]:
@@ -279,7 +448,9 @@ def trailing_means(blocks: dict[int, float], width: int) -> dict[int, float]:
     """The mean of the `width` blocks that end at each block (keyed by their last episode), from the
     `width`-th block on: a curve block of 100 episodes with width 10 is the last-1000-episode mean."""
     ends = sorted(blocks)
-    return {end: statistics.mean(blocks[e] for e in ends[k - width + 1:k + 1]) for k, end in enumerate(ends) if k + 1 >= width}
+    return {
+        end: statistics.mean(blocks[e] for e in ends[k - width + 1 : k + 1]) for k, end in enumerate(ends) if k + 1 >= width
+    }
 
 
 def time_to_target(blocks: dict[int, float], elapsed: dict[int, float], target: float, width: int) -> tuple[int, float] | None:
@@ -303,14 +474,22 @@ def run_curves(curves: list[dict], experiment: str, label: str, class_name: str)
     return dict(out)
 
 
-UNPAIRED_GAP = ("MADDPG-PS ran 20 to 60 minutes after its MADDPG reference, under other load (the sweep shared two "
-                "cores with other work)")
-UNPAIRED_REMEDY = ("MADDPG-PS (both remedies) ran in the same sweep as its reference, but not beside it (its MADDPG runs "
-                   "are the remedy rows')")
+UNPAIRED_GAP = (
+    "MADDPG-PS ran 20 to 60 minutes after its MADDPG reference, under other load (the sweep shared two cores with other work)"
+)
+UNPAIRED_REMEDY = (
+    "MADDPG-PS (both remedies) ran in the same sweep as its reference, but not beside it (its MADDPG runs "
+    "are the remedy rows')"
+)
 
 
-def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] = GAP_CONDITIONS,
-              title: str = "Does MADDPG-PS lose nothing?", unpaired: str = UNPAIRED_GAP) -> list[str]:
+def gap_lines(
+    rows: list[dict],
+    curves: list[dict],
+    conditions: list[Condition] = GAP_CONDITIONS,
+    title: str = "Does MADDPG-PS lose nothing?",
+    unpaired: str = UNPAIRED_GAP,
+) -> list[str]:
     def runs(experiment: str, label: str) -> dict[str, dict]:
         return {r["seed"]: r for r in rows if r["experiment"] == experiment and r["label"] == label}
 
@@ -321,14 +500,19 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
         p = "< 0.001" if w["p"] < 0.001 else f"{w['p']:.3f}"
         return f"{w['diff']:+.{digits}f} [{w['low']:+.{digits}f}, {w['high']:+.{digits}f}], p {p}"
 
-    lines = [f"## {title}", "",
-             "MADDPG-PS minus MADDPG under each condition; Welch's t over seeds, 95% interval. Final return: per agent,",
-             "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
-             "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
-             "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median. *", f"{unpaired}: not a",
-             "controlled time comparison; the episodes are.", "",
-             "| condition | seeds, PS vs MADDPG | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        f"## {title}",
+        "",
+        "MADDPG-PS minus MADDPG under each condition; Welch's t over seeds, 95% interval. Final return: per agent,",
+        "mean over the last 1000 training episodes (with exploration noise); shared-reward rows divided by N.",
+        "Task metrics: noise-free evaluation, 100 episodes per seed, MADDPG -> MADDPG-PS (means over seeds).",
+        "Time: whole-run seconds per 1000 episodes, MADDPG-PS / MADDPG per seed, median. *",
+        f"{unpaired}: not a",
+        "controlled time comparison; the episodes are.",
+        "",
+        "| condition | seeds, PS vs MADDPG | episodes | MADDPG final return | MADDPG-PS - MADDPG | task metrics, MADDPG -> MADDPG-PS (Welch p) | time ratio |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     timing = []
     for c in conditions:
         ps, maddpg = runs(c.ps, c.ps_label), runs(c.maddpg, "MADDPG")
@@ -345,31 +529,52 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
             mb = [float(r[metric]) for r in ps.values() if r.get(metric)]
             if ma and mb:
                 p = welch(ma, mb)["p"] if len(ma) > 1 and len(mb) > 1 else float("nan")
-                metrics.append(f"{name} {statistics.mean(ma):.2f} -> {statistics.mean(mb):.2f} "
-                               f"({'p < 0.001' if p < 0.001 else f'p {p:.3f}'})")
-        ratios = [float(ps[s]["seconds_per_1000_episodes"]) / float(maddpg[s]["seconds_per_1000_episodes"])
-                  for s in ps if s in maddpg]
+                metrics.append(
+                    f"{name} {statistics.mean(ma):.2f} -> {statistics.mean(mb):.2f} "
+                    f"({'p < 0.001' if p < 0.001 else f'p {p:.3f}'})"
+                )
+        ratios = [
+            float(ps[s]["seconds_per_1000_episodes"]) / float(maddpg[s]["seconds_per_1000_episodes"])
+            for s in ps
+            if s in maddpg
+        ]
         episodes = next(iter(ps.values()))["episodes"]
         ratio = f"{statistics.median(ratios):.3f}" if ratios and c.same_session else "n/a (MADDPG: other code)"
         ratio += "" if c.paired or not c.same_session else " *"
-        lines.append(f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
-                     f"{'; '.join(metrics)} | {ratio} |")
+        lines.append(
+            f"| {c.name} | {len(b)} vs {len(a)} | {episodes} | {statistics.mean(a):.2f} | {cell(a, b)} | "
+            f"{'; '.join(metrics)} | {ratio} |"
+        )
         # time to a target: MADDPG's mean return at 80% of its budget (the 1000 episodes ending there)
         m_curves = run_curves(curves, c.maddpg, "MADDPG", c.class_name)
         p_curves = run_curves(curves, c.ps, c.ps_label, c.class_name)
         budget = int(episodes)
         if all(e for _, e in m_curves.values()) and all(e for _, e in p_curves.values()) and m_curves and p_curves:
-            target = statistics.mean(window_mean(blocks, int(0.8 * budget) - 1000, int(0.8 * budget))
-                                     for blocks, _ in m_curves.values())
-            timing.append((c, target, {label: [time_to_target(blocks, elapsed, target, 10) for blocks, elapsed in cs.values()]
-                                       for label, cs in (("MADDPG", m_curves), ("MADDPG-PS", p_curves))}))
-    lines += ["", "### Time to a target return", "",
-              "Target: MADDPG's mean return per agent over the 1000 episodes that end at 80% of the budget (mean over",
-              "its seeds). A run reaches it at the first 100-episode block where its last-1000-episode mean does; the",
-              "time is its training seconds then (returns.csv, elapsed_seconds). Mean [95% t interval] over the seeds",
-              "that reach it (so where not all do, the ratio compares different subsets of seeds).", "",
-              "| condition | target (per agent) | method | reached | episodes | seconds | seconds, MADDPG-PS / MADDPG |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+            target = statistics.mean(
+                window_mean(blocks, int(0.8 * budget) - 1000, int(0.8 * budget)) for blocks, _ in m_curves.values()
+            )
+            timing.append(
+                (
+                    c,
+                    target,
+                    {
+                        label: [time_to_target(blocks, elapsed, target, 10) for blocks, elapsed in cs.values()]
+                        for label, cs in (("MADDPG", m_curves), ("MADDPG-PS", p_curves))
+                    },
+                )
+            )
+    lines += [
+        "",
+        "### Time to a target return",
+        "",
+        "Target: MADDPG's mean return per agent over the 1000 episodes that end at 80% of the budget (mean over",
+        "its seeds). A run reaches it at the first 100-episode block where its last-1000-episode mean does; the",
+        "time is its training seconds then (returns.csv, elapsed_seconds). Mean [95% t interval] over the seeds",
+        "that reach it (so where not all do, the ratio compares different subsets of seeds).",
+        "",
+        "| condition | target (per agent) | method | reached | episodes | seconds | seconds, MADDPG-PS / MADDPG |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for c, target, reached in timing:
         scale = c.n_agents if c.team else 1
         means = {}
@@ -382,9 +587,11 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
             seconds = mean_interval([s for _, s in done])
             means[label] = seconds[0]
             ratio = f"{means['MADDPG-PS'] / means['MADDPG']:.3f}" if label == "MADDPG-PS" and "MADDPG" in means else ""
-            lines.append(f"| {c.name}{'' if c.paired else ' *'} | {target / scale:.2f} | {label} | {len(done)} of {len(hits)} | "
-                         f"{episodes_mean[0]:.0f} [{episodes_mean[1]:.0f}, {episodes_mean[2]:.0f}] | "
-                         f"{seconds[0]:.0f} [{seconds[1]:.0f}, {seconds[2]:.0f}] | {ratio} |")
+            lines.append(
+                f"| {c.name}{'' if c.paired else ' *'} | {target / scale:.2f} | {label} | {len(done)} of {len(hits)} | "
+                f"{episodes_mean[0]:.0f} [{episodes_mean[1]:.0f}, {episodes_mean[2]:.0f}] | "
+                f"{seconds[0]:.0f} [{seconds[1]:.0f}, {seconds[2]:.0f}] | {ratio} |"
+            )
     return lines + [""]
 
 
@@ -398,17 +605,43 @@ def gap_lines(rows: list[dict], curves: list[dict], conditions: list[Condition] 
 READING_NAMES = ("the paper's", "--share-optimizer-state", "both")
 READING_CONDITIONS = [  # (key, condition, class, {reading: (MADDPG-PS experiment, label, MADDPG experiment)});
     # plots.py draws the same pairing (reading_runs), by the key
-    *[(f"spread_n{n}", f"cooperative navigation N={n}", "agent",
-       {"the paper's": ("fig4_spread" if n == 3 else f"fig67_spread_n{n}", "MADDPG-PS", "fig4_spread" if n == 3 else f"fig67_spread_n{n}"),
-        "--share-optimizer-state": (f"remedy_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}"),
-        "both": (f"remedy_both_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}")}) for n in (2, 3, 4, 5)],
-    ("tag", "predator-prey, the predators", "adversary",
-     {"the paper's": ("fig4_tag", "MADDPG-PS", "fig4_tag"), "--share-optimizer-state": ("remedy_tag", "MADDPG-PS", "remedy_tag"),
-      "both": ("remedy_both_tag", "MADDPG-PS", "remedy_tag")}),
-    ("worldcomm", "chasing, the good agents", "agent",
-     {"the paper's": ("fig4_worldcomm", "MADDPG-PS", "fig4_worldcomm"),
-      "--share-optimizer-state": ("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", "remedy_worldcomm"),
-      "both": ("remedy_worldcomm", "MADDPG-PS both", "remedy_worldcomm")}),
+    *[
+        (
+            f"spread_n{n}",
+            f"cooperative navigation N={n}",
+            "agent",
+            {
+                "the paper's": (
+                    "fig4_spread" if n == 3 else f"fig67_spread_n{n}",
+                    "MADDPG-PS",
+                    "fig4_spread" if n == 3 else f"fig67_spread_n{n}",
+                ),
+                "--share-optimizer-state": (f"remedy_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}"),
+                "both": (f"remedy_both_spread_n{n}", "MADDPG-PS", f"remedy_spread_n{n}"),
+            },
+        )
+        for n in (2, 3, 4, 5)
+    ],
+    (
+        "tag",
+        "predator-prey, the predators",
+        "adversary",
+        {
+            "the paper's": ("fig4_tag", "MADDPG-PS", "fig4_tag"),
+            "--share-optimizer-state": ("remedy_tag", "MADDPG-PS", "remedy_tag"),
+            "both": ("remedy_both_tag", "MADDPG-PS", "remedy_tag"),
+        },
+    ),
+    (
+        "worldcomm",
+        "chasing, the good agents",
+        "agent",
+        {
+            "the paper's": ("fig4_worldcomm", "MADDPG-PS", "fig4_worldcomm"),
+            "--share-optimizer-state": ("remedy_worldcomm", "MADDPG-PS --share-optimizer-state", "remedy_worldcomm"),
+            "both": ("remedy_worldcomm", "MADDPG-PS both", "remedy_worldcomm"),
+        },
+    ),
 ]
 
 
@@ -418,9 +651,16 @@ def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     out = {}
     for _, condition, class_name, readings in READING_CONDITIONS:
         for reading, (ps_experiment, ps_label, maddpg_experiment) in readings.items():
-            ps = [float(r[f"final_return_{class_name}"]) for r in rows if r["experiment"] == ps_experiment and r["label"] == ps_label]
-            maddpg = [float(r[f"final_return_{class_name}"]) for r in rows
-                      if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"]
+            ps = [
+                float(r[f"final_return_{class_name}"])
+                for r in rows
+                if r["experiment"] == ps_experiment and r["label"] == ps_label
+            ]
+            maddpg = [
+                float(r[f"final_return_{class_name}"])
+                for r in rows
+                if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"
+            ]
             if len(ps) >= 2 and len(maddpg) >= 2:
                 out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
     return out
@@ -450,10 +690,16 @@ def reading_lines(rows: list[dict]) -> list[str]:
     differences = reading_differences(rows)
     if not differences:
         return []
-    lines = ["## The default, by the rule", "",
-             "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
-             "seeds MADDPG-PS + MADDPG; bold: the interval lies wholly below zero. The rule: docs/results.md, \"How the default",
-             "is chosen\".", "", "| condition | " + " | ".join(READING_NAMES) + " |", "| --- |" + " --- |" * len(READING_NAMES)]
+    lines = [
+        "## The default, by the rule",
+        "",
+        "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
+        'seeds MADDPG-PS + MADDPG; bold: the interval lies wholly below zero. The rule: docs/results.md, "How the default',
+        'is chosen".',
+        "",
+        "| condition | " + " | ".join(READING_NAMES) + " |",
+        "| --- |" + " --- |" * len(READING_NAMES),
+    ]
     for _, condition, _, _ in READING_CONDITIONS:
         cells = []
         for reading in READING_NAMES:
@@ -461,8 +707,10 @@ def reading_lines(rows: list[dict]) -> list[str]:
             if cell is None:
                 cells.append("not run")
                 continue
-            text = (f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
-                    f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})")
+            text = (
+                f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
+                f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})"
+            )
             cells.append(f"**{text}**" if cell["high"] < 0 else text)
         lines.append(f"| {condition} | " + " | ".join(cells) + " |")
     default, verdicts = chosen_reading(differences)
@@ -492,17 +740,43 @@ SECOND_RULE_NEW = ("spread60k_team", "card60k")  # the conditions whose runs had
 # in docs/results.md, so that the eight conditions' differences are on one scale for the mean
 SECOND_RULE_PER_AGENT = {"spread60k_team": 3}
 SECOND_RULE_CONDITIONS = [  # (key, condition, class, (env, reward), {"both" and "--share-optimizer-state": runs})
-    *[(key, condition, class_name, {"spread_n2": ("simple_spread", "env"), "spread_n3": ("simple_spread", "env"),
-                                    "spread_n4": ("simple_spread", "env"), "spread_n5": ("simple_spread", "env"),
-                                    "tag": ("simple_tag", "env"), "worldcomm": ("simple_world_comm", "env")}[key],
-       {name: readings[name] for name in ("both", "--share-optimizer-state")})
-      for key, condition, class_name, readings in READING_CONDITIONS],
-    ("spread60k_team", "the paper's budget, shared reward, N=3", "agent", ("simple_spread", "team"),
-     {"both": ("remedy_spread60k_team", "MADDPG-PS", "remedy_spread60k_team"),
-      "--share-optimizer-state": ("remedy_spread60k_team_optstate", "MADDPG-PS", "remedy_spread60k_team")}),
-    ("card60k", "the card's command: the paper's budget, mpe2 reward, N=4", "agent", ("simple_spread", "env"),
-     {"both": ("card60k", "MADDPG-PS", "card60k"),
-      "--share-optimizer-state": ("card60k", "MADDPG-PS --share-optimizer-state", "card60k")}),
+    *[
+        (
+            key,
+            condition,
+            class_name,
+            {
+                "spread_n2": ("simple_spread", "env"),
+                "spread_n3": ("simple_spread", "env"),
+                "spread_n4": ("simple_spread", "env"),
+                "spread_n5": ("simple_spread", "env"),
+                "tag": ("simple_tag", "env"),
+                "worldcomm": ("simple_world_comm", "env"),
+            }[key],
+            {name: readings[name] for name in ("both", "--share-optimizer-state")},
+        )
+        for key, condition, class_name, readings in READING_CONDITIONS
+    ],
+    (
+        "spread60k_team",
+        "the paper's budget, shared reward, N=3",
+        "agent",
+        ("simple_spread", "team"),
+        {
+            "both": ("remedy_spread60k_team", "MADDPG-PS", "remedy_spread60k_team"),
+            "--share-optimizer-state": ("remedy_spread60k_team_optstate", "MADDPG-PS", "remedy_spread60k_team"),
+        },
+    ),
+    (
+        "card60k",
+        "the card's command: the paper's budget, mpe2 reward, N=4",
+        "agent",
+        ("simple_spread", "env"),
+        {
+            "both": ("card60k", "MADDPG-PS", "card60k"),
+            "--share-optimizer-state": ("card60k", "MADDPG-PS --share-optimizer-state", "card60k"),
+        },
+    ),
 ]
 
 
@@ -520,10 +794,16 @@ def second_rule_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     for key, condition, class_name, env_reward, runs in SECOND_RULE_CONDITIONS:
         n = SECOND_RULE_PER_AGENT.get(key, 1)
         for reading, (ps_experiment, ps_label, maddpg_experiment) in second_rule_runs(class_name, env_reward, runs).items():
-            ps = [float(r[f"final_return_{class_name}"]) / n for r in rows
-                  if r["experiment"] == ps_experiment and r["label"] == ps_label]
-            maddpg = [float(r[f"final_return_{class_name}"]) / n for r in rows
-                      if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"]
+            ps = [
+                float(r[f"final_return_{class_name}"]) / n
+                for r in rows
+                if r["experiment"] == ps_experiment and r["label"] == ps_label
+            ]
+            maddpg = [
+                float(r[f"final_return_{class_name}"]) / n
+                for r in rows
+                if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"
+            ]
             if len(ps) >= 2 and len(maddpg) >= 2:
                 out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
     return out
@@ -542,11 +822,16 @@ def second_rule(differences: dict[tuple[str, str], dict]) -> tuple[str | None, d
             verdicts[reading] = "not run on " + ", ".join(missing)
             continue
         means[reading] = statistics.mean(cell["diff"] for cell in cells)
-        verdicts[reading] = ((f"below MADDPG on {', '.join(below[reading])}; " if below[reading] else "qualifies; ")
-                             + f"mean difference {means[reading]:+.2f}")
+        verdicts[reading] = (
+            f"below MADDPG on {', '.join(below[reading])}; " if below[reading] else "qualifies; "
+        ) + f"mean difference {means[reading]:+.2f}"
     new = [condition for key, condition, _, _, _ in SECOND_RULE_CONDITIONS if key in SECOND_RULE_NEW]
-    final = all(min(differences[(condition, reading)]["seeds"]) >= SECOND_RULE_SEEDS
-                for condition in new for reading in SECOND_RULE_READINGS if (condition, reading) in differences)
+    final = all(
+        min(differences[(condition, reading)]["seeds"]) >= SECOND_RULE_SEEDS
+        for condition in new
+        for reading in SECOND_RULE_READINGS
+        if (condition, reading) in differences
+    )
     if len(means) < len(SECOND_RULE_READINGS):
         return None, verdicts, False
     fewest = min(len(below[reading]) for reading in SECOND_RULE_READINGS)
@@ -560,11 +845,16 @@ def second_rule_lines(rows: list[dict]) -> list[str]:
     differences = second_rule_differences(rows)
     if not differences:
         return []
-    lines = ["## The default at the paper's budget, by the second rule", "",
-             "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
-             "seeds MADDPG-PS + MADDPG (the shared reward's team sum over its 3 agents); bold: the interval lies wholly below",
-             "zero. `--critic-slots auto` (I9) shares its cells with one of the other readings in every condition. The rule: docs/results.md, \"The second rule\".", "",
-             "| condition | I9 sends critics | " + " | ".join(SECOND_RULE_READINGS) + " |", "| --- | --- |" + " --- |" * len(SECOND_RULE_READINGS)]
+    lines = [
+        "## The default at the paper's budget, by the second rule",
+        "",
+        "MADDPG-PS minus MADDPG, final return per agent of the sharing class (last 1000 training episodes), Welch 95%,",
+        "seeds MADDPG-PS + MADDPG (the shared reward's team sum over its 3 agents); bold: the interval lies wholly below",
+        'zero. `--critic-slots auto` (I9) shares its cells with one of the other readings in every condition. The rule: docs/results.md, "The second rule".',
+        "",
+        "| condition | I9 sends critics | " + " | ".join(SECOND_RULE_READINGS) + " |",
+        "| --- | --- |" + " --- |" * len(SECOND_RULE_READINGS),
+    ]
     for _, condition, class_name, (env_id, reward), _ in SECOND_RULE_CONDITIONS:
         cells = []
         for reading in SECOND_RULE_READINGS:
@@ -572,8 +862,10 @@ def second_rule_lines(rows: list[dict]) -> list[str]:
             if cell is None:
                 cells.append("not run")
                 continue
-            text = (f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
-                    f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})")
+            text = (
+                f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
+                f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})"
+            )
             cells.append(f"**{text}**" if cell["high"] < 0 else text)
         slots = "as sent" if mpe_utils.class_rewards_shared(env_id, class_name, reward) else "aligned"
         lines.append(f"| {condition} | {slots} | " + " | ".join(cells) + " |")
@@ -587,13 +879,18 @@ def second_rule_lines(rows: list[dict]) -> list[str]:
 # ---------------------------------------------------------------- why the optimizer state matters
 # The optimizer diagnostics of the mechanism_* experiments (scalars.csv.gz, `sweep.py collect
 # --scalars`), of the sharing class's updated agents at each logged policy evolution.
-MECHANISM_TAGS = (("optimizer/param_step/actor", "actor step (L2)"), ("optimizer/param_step/critic", "critic step (L2)"),
-                  ("optimizer/moment_cosine/actor", "actor: cos(first moment, gradient)"),
-                  ("optimizer/moment_cosine/critic", "critic: cos(first moment, gradient)"),
-                  ("sharing/staleness", "staleness (evolutions since the drawn agent's last step)"),
-                  ("losses/qf_loss", "critic loss (TD error squared, the class's updated agents)"))
-MECHANISM_EXPERIMENTS = (("mechanism_spread", "agent", "cooperative navigation N=3"),
-                         ("mechanism_worldcomm", "agent", "chasing, the good agents"))
+MECHANISM_TAGS = (
+    ("optimizer/param_step/actor", "actor step (L2)"),
+    ("optimizer/param_step/critic", "critic step (L2)"),
+    ("optimizer/moment_cosine/actor", "actor: cos(first moment, gradient)"),
+    ("optimizer/moment_cosine/critic", "critic: cos(first moment, gradient)"),
+    ("sharing/staleness", "staleness (evolutions since the drawn agent's last step)"),
+    ("losses/qf_loss", "critic loss (TD error squared, the class's updated agents)"),
+)
+MECHANISM_EXPERIMENTS = (
+    ("mechanism_spread", "agent", "cooperative navigation N=3"),
+    ("mechanism_worldcomm", "agent", "chasing, the good agents"),
+)
 
 
 def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz")) -> list[str]:
@@ -616,9 +913,13 @@ def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, 
                 values[(row["run_id"], tags[row["tag"]])].append(float(row["value"]))
             elif row["tag"].startswith(f"losses/qf_loss/{wanted[run['experiment']]}_"):  # the class's agents' critics
                 values[(row["run_id"], "losses/qf_loss")].append(float(row["value"]))
-    lines = ["## Why the optimizer state matters: the optimizer diagnostics", "",
-             "Each updated agent of the sharing class at every logged policy evolution: mean over the run's logged",
-             "evolutions, then over seeds [lowest seed, highest seed]. Staleness is MADDPG-PS's only (MADDPG: 1).", ""]
+    lines = [
+        "## Why the optimizer state matters: the optimizer diagnostics",
+        "",
+        "Each updated agent of the sharing class at every logged policy evolution: mean over the run's logged",
+        "evolutions, then over seeds [lowest seed, highest seed]. Staleness is MADDPG-PS's only (MADDPG: 1).",
+        "",
+    ]
     for experiment, class_name, title in MECHANISM_EXPERIMENTS:
         mine = [r for r in runs.values() if r["experiment"] == experiment]
         labels = list(dict.fromkeys(r["label"] for r in mine))
@@ -628,10 +929,16 @@ def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, 
         for tag, name in MECHANISM_TAGS:
             cells = []
             for label in labels:
-                per_run = [statistics.mean(values[(r["run_id"], tag)]) for r in mine
-                           if r["label"] == label and values.get((r["run_id"], tag))]
-                cells.append(f"{statistics.mean(per_run):.3f} [{min(per_run):.3f}, {max(per_run):.3f}] ({len(per_run)})"
-                             if per_run else "")
+                per_run = [
+                    statistics.mean(values[(r["run_id"], tag)])
+                    for r in mine
+                    if r["label"] == label and values.get((r["run_id"], tag))
+                ]
+                cells.append(
+                    f"{statistics.mean(per_run):.3f} [{min(per_run):.3f}, {max(per_run):.3f}] ({len(per_run)})"
+                    if per_run
+                    else ""
+                )
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         finals = []
         for label in labels:
@@ -641,16 +948,19 @@ def mechanism_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, 
     return lines
 
 
-LONG_RUNS = (("gap_spread60k_team", "MADDPG", "MADDPG (the paper's reading's reference)"),
-             ("gap_spread60k_team", "MADDPG-PS", "the paper's reading"),
-             ("gap_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: gap_spread60k_team)"),
-             ("remedy_spread60k_team", "MADDPG", "MADDPG (the default's reference)"),
-             ("remedy_spread60k_team", "MADDPG-PS", "both remedies (the default)"),
-             ("remedy_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: remedy_spread60k_team)"))
+LONG_RUNS = (
+    ("gap_spread60k_team", "MADDPG", "MADDPG (the paper's reading's reference)"),
+    ("gap_spread60k_team", "MADDPG-PS", "the paper's reading"),
+    ("gap_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: gap_spread60k_team)"),
+    ("remedy_spread60k_team", "MADDPG", "MADDPG (the default's reference)"),
+    ("remedy_spread60k_team", "MADDPG-PS", "both remedies (the default)"),
+    ("remedy_spread60k_team_optstate", "MADDPG-PS", "--share-optimizer-state alone (reference: remedy_spread60k_team)"),
+)
 
 
-def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz"),
-                          tail: float = 0.2) -> list[str]:
+def long_run_critic_lines(
+    rows: list[dict], scalars_path: str = os.path.join(RESULTS, "scalars.csv.gz"), tail: float = 0.2
+) -> list[str]:
     """The 60000-episode runs' critics: per run, the mean logged losses/qf_loss over its agents and
     its last `tail` of training steps; then the mean over seeds [lowest seed, highest seed]. All of
     them are N=3 with the shared reward, so the return per agent is the team's sum / 3."""
@@ -665,10 +975,15 @@ def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RES
         for row in csv.DictReader(f):
             if row["run_id"] in runs and row["tag"].startswith("losses/qf_loss/"):
                 points[row["run_id"]].append((int(row["step"]), float(row["value"])))
-    lines = ["## The 60000-episode runs' critics", "",
-             f"losses/qf_loss over every agent's logged updates in the last {tail:.0%} of a run's steps, mean per run, "
-             "then over seeds [lowest seed, highest seed]. A MADDPG-PS row without its own MADDPG runs names its reference.", "",
-             "| experiment | reading | seeds | critic loss | final return per agent |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "## The 60000-episode runs' critics",
+        "",
+        f"losses/qf_loss over every agent's logged updates in the last {tail:.0%} of a run's steps, mean per run, "
+        "then over seeds [lowest seed, highest seed]. A MADDPG-PS row without its own MADDPG runs names its reference.",
+        "",
+        "| experiment | reading | seeds | critic loss | final return per agent |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for experiment, label, name in LONG_RUNS:
         mine = [r for r in runs.values() if r["experiment"] == experiment and r["label"] == label and points.get(r["run_id"])]
         if not mine:
@@ -678,8 +993,10 @@ def long_run_critic_lines(rows: list[dict], scalars_path: str = os.path.join(RES
             last_step = max(step for step, _ in points[r["run_id"]])
             per_run.append(statistics.mean(v for step, v in points[r["run_id"]] if step >= (1 - tail) * last_step))
         final = statistics.mean(float(r["final_return_agent"]) / 3 for r in mine)
-        lines.append(f"| {experiment} | {name} | {len(per_run)} | {statistics.mean(per_run):.2f} [{min(per_run):.2f}, "
-                     f"{max(per_run):.2f}] | {final:.2f} |")
+        lines.append(
+            f"| {experiment} | {name} | {len(per_run)} | {statistics.mean(per_run):.2f} [{min(per_run):.2f}, "
+            f"{max(per_run):.2f}] | {final:.2f} |"
+        )
     return lines + [""]
 
 
@@ -697,10 +1014,19 @@ def main() -> None:
     for experiment in sorted({e for e, _ in groups} - {"time_n", "ablation", "ablation_schedule"}):
         labels = sorted(label for e, label in groups if e == experiment)
         lines += [f"## {experiment}", ""]
-        classes = sorted({k[len("final_return_"):] for r in rows if r["experiment"] == experiment
-                          for k, v in r.items() if k.startswith("final_return_") and v != ""})
-        lines += ["| label | seeds | class | final return (mean +/- std over seeds) | noise-free evaluation | s/1000 episodes |",
-                  "| --- | --- | --- | --- | --- | --- |"]
+        classes = sorted(
+            {
+                k[len("final_return_") :]
+                for r in rows
+                if r["experiment"] == experiment
+                for k, v in r.items()
+                if k.startswith("final_return_") and v != ""
+            }
+        )
+        lines += [
+            "| label | seeds | class | final return (mean +/- std over seeds) | noise-free evaluation | s/1000 episodes |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
         for label in labels:
             runs = groups[(experiment, label)]
             seconds = [float(r["seconds_per_1000_episodes"]) for r in runs]
@@ -708,54 +1034,89 @@ def main() -> None:
                 final = [float(r[f"final_return_{class_name}"]) for r in runs]
                 evaluation = [float(r[f"eval_return_{class_name}"]) for r in runs if r.get(f"eval_return_{class_name}")]
                 sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0  # noqa: E731
-                lines.append(f"| {label} | {len(runs)} | {class_name} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
-                             f"{statistics.mean(evaluation):.2f} +/- {sd(evaluation):.2f} | "
-                             f"{statistics.mean(seconds):.1f} +/- {sd(seconds):.1f} |")
-        metrics = sorted({k for r in rows if r["experiment"] == experiment for k, v in r.items()
-                          if k.startswith("eval_") and not k.startswith("eval_return_") and v != ""})
+                lines.append(
+                    f"| {label} | {len(runs)} | {class_name} | {statistics.mean(final):.2f} +/- {sd(final):.2f} | "
+                    f"{statistics.mean(evaluation):.2f} +/- {sd(evaluation):.2f} | "
+                    f"{statistics.mean(seconds):.1f} +/- {sd(seconds):.1f} |"
+                )
+        metrics = sorted(
+            {
+                k
+                for r in rows
+                if r["experiment"] == experiment
+                for k, v in r.items()
+                if k.startswith("eval_") and not k.startswith("eval_return_") and v != ""
+            }
+        )
         if metrics:
-            lines += ["", "Task metrics of the noise-free evaluation (100 episodes per seed; mean +/- std over seeds):", "",
-                      "| label | " + " | ".join(m[len("eval_"):] for m in metrics) + " |",
-                      "| --- |" + " --- |" * len(metrics)]
+            lines += [
+                "",
+                "Task metrics of the noise-free evaluation (100 episodes per seed; mean +/- std over seeds):",
+                "",
+                "| label | " + " | ".join(m[len("eval_") :] for m in metrics) + " |",
+                "| --- |" + " --- |" * len(metrics),
+            ]
             for label in labels:
                 cells = []
                 for metric in metrics:
                     values = [float(r[metric]) for r in groups[(experiment, label)] if r.get(metric)]
-                    cells.append(f"{statistics.mean(values):.3f} +/- {statistics.stdev(values) if len(values) > 1 else 0.0:.3f}"
-                                 if values else "")
+                    cells.append(
+                        f"{statistics.mean(values):.3f} +/- {statistics.stdev(values) if len(values) > 1 else 0.0:.3f}"
+                        if values
+                        else ""
+                    )
                 lines.append(f"| {label} | " + " | ".join(cells) + " |")
         if {"MADDPG", "MADDPG-PS"} <= set(labels):
             maddpg, ps = groups[(experiment, "MADDPG")], groups[(experiment, "MADDPG-PS")]
-            lines += ["", "MADDPG-PS minus MADDPG (Welch's t test over seeds):", "",
-                      "| quantity | difference | 95% interval | t | dof | p |", "| --- | --- | --- | --- | --- | --- |"]
+            lines += [
+                "",
+                "MADDPG-PS minus MADDPG (Welch's t test over seeds):",
+                "",
+                "| quantity | difference | 95% interval | t | dof | p |",
+                "| --- | --- | --- | --- | --- | --- |",
+            ]
             for class_name in classes:
-                for key, name in ((f"final_return_{class_name}", f"final return, {class_name}"),
-                                  (f"eval_return_{class_name}", f"evaluation return, {class_name}")):
+                for key, name in (
+                    (f"final_return_{class_name}", f"final return, {class_name}"),
+                    (f"eval_return_{class_name}", f"evaluation return, {class_name}"),
+                ):
                     a, b = [float(r[key]) for r in maddpg], [float(r[key]) for r in ps]
                     if len(a) > 1 and len(b) > 1:
                         w = welch(a, b)
-                        lines.append(f"| {name} | {w['diff']:+.2f} | [{w['low']:+.2f}, {w['high']:+.2f}] | "
-                                     f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |")
+                        lines.append(
+                            f"| {name} | {w['diff']:+.2f} | [{w['low']:+.2f}, {w['high']:+.2f}] | "
+                            f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |"
+                        )
             for metric in metrics:
                 a = [float(r[metric]) for r in maddpg if r.get(metric)]
                 b = [float(r[metric]) for r in ps if r.get(metric)]
                 if len(a) > 1 and len(b) > 1:
                     w = welch(a, b)
-                    lines.append(f"| evaluation {metric[len('eval_'):]} | {w['diff']:+.3f} | [{w['low']:+.3f}, {w['high']:+.3f}] | "
-                                 f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |")
+                    lines.append(
+                        f"| evaluation {metric[len('eval_') :]} | {w['diff']:+.3f} | [{w['low']:+.3f}, {w['high']:+.3f}] | "
+                        f"{w['t']:.2f} | {w['dof']:.1f} | {w['p']:.3f} |"
+                    )
             ratios = time_ratios(rows, experiment)
             if ratios:
                 paper = PAPER_TIME_SAVING.get(experiment)
-                lines += ["", f"Time per 1000 episodes, MADDPG-PS / MADDPG, per seed: median {statistics.median(ratios):.3f}, "
-                          f"range {min(ratios):.3f}-{max(ratios):.3f} ({len(ratios)} seeds)"
-                          + (f"; the paper: {1 - paper / 100:.3f} ({paper}% less)." if paper else ".")]
+                lines += [
+                    "",
+                    f"Time per 1000 episodes, MADDPG-PS / MADDPG, per seed: median {statistics.median(ratios):.3f}, "
+                    f"range {min(ratios):.3f}-{max(ratios):.3f} ({len(ratios)} seeds)"
+                    + (f"; the paper: {1 - paper / 100:.3f} ({paper}% less)." if paper else "."),
+                ]
         lines.append("")
     curves_path = os.path.join(RESULTS, "curves.csv")
     curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
     lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
-    lines += gap_lines(rows, curves, REMEDY_CONDITIONS, "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
-                       UNPAIRED_REMEDY)
+    lines += gap_lines(
+        rows,
+        curves,
+        REMEDY_CONDITIONS,
+        "The remedy on the paper's matrix: does MADDPG-PS lose nothing anywhere?",
+        UNPAIRED_REMEDY,
+    )
     lines += reading_lines(rows) + second_rule_lines(rows) + mechanism_lines(rows) + long_run_critic_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
     with open(out, "w") as f:

@@ -79,8 +79,13 @@ class Run:
     @property
     def run_id(self) -> str:
         algo = "ps" if self.script == "maddpg_ps.py" else "maddpg"
-        parts = [self.experiment, algo, *[a.lstrip("-").replace("-", "") for a in self.env_args + self.extra],
-                 f"ep{self.episodes}", f"s{self.seed}"]
+        parts = [
+            self.experiment,
+            algo,
+            *[a.lstrip("-").replace("-", "") for a in self.env_args + self.extra],
+            f"ep{self.episodes}",
+            f"s{self.seed}",
+        ]
         return "_".join(parts).replace("/", "-")
 
     @property
@@ -88,13 +93,12 @@ class Run:
         return os.path.join(SWEEP_DIR, self.run_id)
 
 
-
-
 def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> dict[str, list[Run]]:
     """The matrix of benchmarks/experiments.py as runs, per experiment. `scale` multiplies every
     episode budget (1.0: the budgets in the README). `paper_budget` gives the paper's experiments
     and the ablations the paper's 60000 episodes; time_n (a timing, per 1000 episodes) and the
     gap_* study (whose budgets are its conditions: 10000 episodes beside 60000) keep their own."""
+
     def n(episodes: int, own_budget: bool = False) -> int:
         return max(int((PAPER_EPISODES if paper_budget and not own_budget else episodes) * scale), 1)
 
@@ -103,11 +107,22 @@ def experiments(seeds: list[int], scale: float, paper_budget: bool = False) -> d
         runs = matrix[spec["name"]] = []
         for seed in chosen_seeds(spec.get("seeds", "all"), seeds):
             for variant in spec["runs"]:
-                runs.append(Run(spec["name"], variant["script"], tuple(variant.get("env", spec.get("env"))),
-                                tuple(variant["flags"]), seed, n(spec["episodes"], spec.get("own_budget", False)),
-                                variant["label"], {"n_agents": variant.get("n_agents", spec.get("n_agents"))},
-                                tuple(variant.get("pinned", ()))))
+                runs.append(
+                    Run(
+                        spec["name"],
+                        variant["script"],
+                        tuple(variant.get("env", spec.get("env"))),
+                        tuple(variant["flags"]),
+                        seed,
+                        n(spec["episodes"], spec.get("own_budget", False)),
+                        variant["label"],
+                        {"n_agents": variant.get("n_agents", spec.get("n_agents"))},
+                        tuple(variant.get("pinned", ())),
+                    )
+                )
     return matrix
+
+
 # The committed timings, not RESULTS_DIR's: SWEEP_ROOT moves the results (the tests' tiny runs)
 # but the estimate should stay the one measured on the project's machine.
 TIMINGS = os.path.join(ROOT, "benchmarks", "results", "runs.csv")
@@ -143,8 +158,9 @@ def script_of(label: str) -> str:
     return "maddpg_ps.py" if label.startswith("MADDPG-PS") else "maddpg.py"
 
 
-def core_hours(runs: list[Run], seconds: dict[tuple[str, str, int], float],
-               similar: Optional[dict[tuple[str, str, int], float]] = None) -> tuple[float, int]:
+def core_hours(
+    runs: list[Run], seconds: dict[tuple[str, str, int], float], similar: Optional[dict[tuple[str, str, int], float]] = None
+) -> tuple[float, int]:
     """Estimated core-hours of `runs` (each uses one core) from measured seconds per 1000 episodes,
     scaled to each run's budget: the run's experiment's own measurement, else (given `similar`) that
     of the same script on the same env and N; and how many runs have neither (left out of the sum)."""
@@ -163,19 +179,25 @@ def core_hours(runs: list[Run], seconds: dict[tuple[str, str, int], float],
 def estimate_lines(selected: list[Run], todo: list[Run]) -> list[str]:
     """Per experiment: runs, episodes per run, core-hours; then the total, and what is left to run."""
     seconds, similar = measured_seconds(), similar_seconds()
-    lines = ["estimate: seconds per 1000 episodes measured in benchmarks/results/runs.csv (2 cores, two runs "
-             "at a time, one core each; for an experiment not measured yet, the same script's runs on the same env "
-             "and N) times each run's episodes"]
+    lines = [
+        "estimate: seconds per 1000 episodes measured in benchmarks/results/runs.csv (2 cores, two runs "
+        "at a time, one core each; for an experiment not measured yet, the same script's runs on the same env "
+        "and N) times each run's episodes"
+    ]
     for name in dict.fromkeys(run.experiment for run in selected):
         runs = [run for run in selected if run.experiment == name]
         hours, unmeasured = core_hours(runs, seconds, similar)
         episodes = sorted({run.episodes for run in runs})
-        lines.append(f"  {name:28s} {len(runs):4d} runs x {'/'.join(map(str, episodes)):>6s} episodes: about "
-                     f"{hours:7.1f} core-hours" + (f" ({unmeasured} runs without a measurement)" if unmeasured else ""))
+        lines.append(
+            f"  {name:28s} {len(runs):4d} runs x {'/'.join(map(str, episodes)):>6s} episodes: about "
+            f"{hours:7.1f} core-hours" + (f" ({unmeasured} runs without a measurement)" if unmeasured else "")
+        )
     total, unmeasured = core_hours(selected, seconds, similar)
     left, left_unmeasured = core_hours(todo, seconds, similar)
-    lines.append(f"  in all: about {total:.1f} core-hours; still to run: {len(todo)} runs, about {left:.1f} core-hours"
-                 + (f" (+{left_unmeasured} runs without a measurement)" if left_unmeasured else ""))
+    lines.append(
+        f"  in all: about {total:.1f} core-hours; still to run: {len(todo)} runs, about {left:.1f} core-hours"
+        + (f" (+{left_unmeasured} runs without a measurement)" if left_unmeasured else "")
+    )
     return lines
 
 
@@ -184,9 +206,11 @@ def todo_estimate(todo: list[Run], path: Optional[str] = None) -> str:
     hours, unmeasured = core_hours(todo, measured_seconds(path or TIMINGS), similar_seconds(path or TIMINGS))
     if todo and unmeasured == len(todo):
         return f"no estimate of the time: none of the {len(todo)} runs has a timing in benchmarks/results/runs.csv"
-    return (("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings in "
-            "benchmarks/results/runs.csv (`list` shows them per experiment)"
-            + (f"; {unmeasured} runs without any timing are not counted" if unmeasured else ""))
+    return (
+        ("under 0.1" if hours < 0.1 else f"about {hours:.1f}") + " core-hours to run, from the timings in "
+        "benchmarks/results/runs.csv (`list` shows them per experiment)"
+        + (f"; {unmeasured} runs without any timing are not counted" if unmeasured else "")
+    )
 
 
 class SweepError(Exception):
@@ -310,13 +334,43 @@ def status_line(run: Run, collected: frozenset[str] | set[str] = frozenset()) ->
 def command_of(run: Run, checkpoint_every: int, numerics: str = "portable") -> list[str]:
     checkpoint = os.path.join(run.run_dir, "checkpoint.pt")
     if os.path.exists(checkpoint) and summary_state(run) != "finished":
-        return [sys.executable, os.path.join(ROOT, run.script), "--resume", checkpoint,
-                "--total-episodes", str(run.episodes), "--numerics", numerics]
-    return [sys.executable, os.path.join(ROOT, run.script), *run.env_args, *run.extra, *run.pinned, "--seed", str(run.seed),
-            "--total-episodes", str(run.episodes), "--numerics", numerics, "--torch-threads", "1",
-            "--checkpoint-every", str(checkpoint_every),
-            "--save-model", "--checkpoint-buffer", "--eval-episodes", "100", "--print-every", "1000", "--output-dir", SWEEP_DIR,
-            "--exp-name", run.run_id]
+        return [
+            sys.executable,
+            os.path.join(ROOT, run.script),
+            "--resume",
+            checkpoint,
+            "--total-episodes",
+            str(run.episodes),
+            "--numerics",
+            numerics,
+        ]
+    return [
+        sys.executable,
+        os.path.join(ROOT, run.script),
+        *run.env_args,
+        *run.extra,
+        *run.pinned,
+        "--seed",
+        str(run.seed),
+        "--total-episodes",
+        str(run.episodes),
+        "--numerics",
+        numerics,
+        "--torch-threads",
+        "1",
+        "--checkpoint-every",
+        str(checkpoint_every),
+        "--save-model",
+        "--checkpoint-buffer",
+        "--eval-episodes",
+        "100",
+        "--print-every",
+        "1000",
+        "--output-dir",
+        SWEEP_DIR,
+        "--exp-name",
+        run.run_id,
+    ]
 
 
 def portable_numerics() -> dict[str, str]:
@@ -367,8 +421,9 @@ LIVE_LOCK = threading.Lock()  # no run starts while the stop signals the others
 STOPPING = threading.Event()
 
 
-def execute(run: Run, checkpoint_every: int, isolated: bool = False,
-            numerics: str = "portable") -> tuple[Run, int | None, float]:
+def execute(
+    run: Run, checkpoint_every: int, isolated: bool = False, numerics: str = "portable"
+) -> tuple[Run, int | None, float]:
     """One run in a subprocess, under the run's lock; its run directory is renamed to the run id
     (stable across resumes). Returns the run, its exit status (None: not started, because another
     process holds the run's lock or the sweep is stopping) and its seconds. The run is a session of
@@ -396,9 +451,15 @@ def execute(run: Run, checkpoint_every: int, isolated: bool = False,
                 if STOPPING.is_set():
                     return run, None, 0.0
                 process = subprocess.Popen(
-                    command_of(run, checkpoint_every, numerics), stdout=log, stderr=subprocess.STDOUT,
-                    env=run_environment(numerics), cwd=ROOT, start_new_session=True, pass_fds=(descriptor,),
-                    preexec_fn=die_with_parent(os.getpid()))
+                    command_of(run, checkpoint_every, numerics),
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=run_environment(numerics),
+                    cwd=ROOT,
+                    start_new_session=True,
+                    pass_fds=(descriptor,),
+                    preexec_fn=die_with_parent(os.getpid()),
+                )
                 LIVE[run.run_id] = process
             with open(pid_path, "w") as f:
                 f.write(str(process.pid))
@@ -436,6 +497,7 @@ def die_with_parent(parent: int) -> Callable[[], None]:
             libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
             if os.getppid() != parent:  # the worker died before prctl: nothing would kill this run
                 os._exit(1)
+
     return preexec
 
 
@@ -461,6 +523,7 @@ def wait_passing_stop(process: subprocess.Popen) -> tuple[int, BaseException | N
             stop = error
         except SystemExit as error:
             stop = stop or error
+
 
 def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     """The local backend: `--jobs` runs at a time. Ctrl-C, SIGTERM or SIGHUP to the driver (from a
@@ -494,19 +557,28 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
                 continue
             if code is None:
                 elsewhere.append(run.run_id)
-                print(f"[{ended}/{len(todo)}] {run.run_id}: another process runs it (a second sweep on this folder?); "
-                      "not started again", flush=True)
+                print(
+                    f"[{ended}/{len(todo)}] {run.run_id}: another process runs it (a second sweep on this folder?); "
+                    "not started again",
+                    flush=True,
+                )
                 continue
             state = status_or_failed(run)
             if state != "finished":
                 failed.append(run.run_id)
             why = f": {last_log_line(run)}" if state != "finished" else ""
-            print(f"[{ended}/{len(todo)}] {run.run_id}: {state} (exit {code}) in {seconds / 60:.1f} min{why}; "
-                  f"about {left / 60:.0f} min left", flush=True)
+            print(
+                f"[{ended}/{len(todo)}] {run.run_id}: {state} (exit {code}) in {seconds / 60:.1f} min{why}; "
+                f"about {left / 60:.0f} min left",
+                flush=True,
+            )
     except KeyboardInterrupt:
         signum = signals[0] if signals else signal.SIGINT
-        print(f"{signal.Signals(signum).name}: stopping: each running run checkpoints and stops, and no other starts; "
-              "the same command continues them (again: stop them at once)", flush=True)
+        print(
+            f"{signal.Signals(signum).name}: stopping: each running run checkpoints and stops, and no other starts; "
+            "the same command continues them (again: stop them at once)",
+            flush=True,
+        )
         with LIVE_LOCK:
             STOPPING.set()
             for process in list(LIVE.values()):
@@ -521,10 +593,16 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
             pool.shutdown(wait=True)
         sys.exit(128 + signum)
     pool.shutdown()
-    print(f"{ended - len(failed) - len(elsewhere)} finished, {len(failed)} failed"
-          + (f", {len(elsewhere)} run by another process" if elsewhere else "")
-          + (f" (`list` says why; the same command runs the failed ones again; their logs: {SWEEP_DIR}/<run id>.log)"
-             if failed else ""), flush=True)
+    print(
+        f"{ended - len(failed) - len(elsewhere)} finished, {len(failed)} failed"
+        + (f", {len(elsewhere)} run by another process" if elsewhere else "")
+        + (
+            f" (`list` says why; the same command runs the failed ones again; their logs: {SWEEP_DIR}/<run id>.log)"
+            if failed
+            else ""
+        ),
+        flush=True,
+    )
     if failed or elsewhere:
         sys.exit(1)
 
@@ -535,9 +613,11 @@ def plan(selected: list[Run], collected: frozenset[str] | set[str]) -> tuple[lis
     states = {run.run_id: status_or_failed(run, collected) for run in selected}
     todo = [r for r in selected if states[r.run_id] not in ("finished", "collected")]
     skipped = sum(state == "collected" for state in states.values())
-    return todo, (f"{len(selected)} runs, {len(selected) - len(todo) - skipped} already finished, "
-                  + (f"{skipped} already in {os.path.join(RESULTS_DIR, 'runs.csv')}, " if skipped else "")
-                  + f"{len(todo)} to run")
+    return todo, (
+        f"{len(selected)} runs, {len(selected) - len(todo) - skipped} already finished, "
+        + (f"{skipped} already in {os.path.join(RESULTS_DIR, 'runs.csv')}, " if skipped else "")
+        + f"{len(todo)} to run"
+    )
 
 
 def status_or_failed(run: Run, collected: frozenset[str] | set[str] = frozenset()) -> str:
@@ -546,7 +626,6 @@ def status_or_failed(run: Run, collected: frozenset[str] | set[str] = frozenset(
         return status(run, collected)
     except SweepError:
         return "failed"
-
 
 
 def fail(message: str) -> NoReturn:
@@ -605,8 +684,7 @@ def read_scalars(run: Run) -> list[dict]:
         for tag in accumulator.Tags()["scalars"]:
             for event in accumulator.Scalars(tag):
                 points[(tag, event.step)] = event.value
-    return [{"run_id": run.run_id, "tag": tag, "step": step, "value": value}
-            for (tag, step), value in sorted(points.items())]
+    return [{"run_id": run.run_id, "tag": tag, "step": step, "value": value} for (tag, step), value in sorted(points.items())]
 
 
 def collect_run(run: Run, block: int, scalars: bool) -> tuple[dict, list[dict], list[dict]]:
@@ -614,16 +692,32 @@ def collect_run(run: Run, block: int, scalars: bool) -> tuple[dict, list[dict], 
     summary = read_summary(run)
     try:
         classes = summary["agent_classes"]
-        base = {"experiment": run.experiment, "label": run.label, "script": run.script, "run_id": run.run_id,
-                "env": summary["args"]["env"], "n_agents": sum(len(v) for v in classes.values()), "seed": run.seed}
-        row = {**base, "episodes": summary["episodes"], "wall_seconds": summary["wall_seconds"],
-               "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
-               "policy_evolution_seconds": summary["policy_evolution_seconds"],
-               "sharing_seconds": summary.get("sharing_seconds", 0.0)}
+        base = {
+            "experiment": run.experiment,
+            "label": run.label,
+            "script": run.script,
+            "run_id": run.run_id,
+            "env": summary["args"]["env"],
+            "n_agents": sum(len(v) for v in classes.values()),
+            "seed": run.seed,
+        }
+        row = {
+            **base,
+            "episodes": summary["episodes"],
+            "wall_seconds": summary["wall_seconds"],
+            "seconds_per_1000_episodes": summary["seconds_per_1000_episodes"],
+            "policy_evolution_seconds": summary["policy_evolution_seconds"],
+            "sharing_seconds": summary.get("sharing_seconds", 0.0),
+        }
         numerics = summary.get("numerics")  # summaries since portable numerics record them
         if numerics is not None:
-            row.update({"numerics": numerics["mode"], "cpu": f"{numerics['vendor']} {numerics['model']}",
-                        "cpu_capability": numerics["torch_cpu_capability"]})
+            row.update(
+                {
+                    "numerics": numerics["mode"],
+                    "cpu": f"{numerics['vendor']} {numerics['model']}",
+                    "cpu_capability": numerics["torch_cpu_capability"],
+                }
+            )
         if "policy_evolutions" in summary:  # summaries since the gap study count them
             row["policy_evolutions"] = summary["policy_evolutions"]
             for class_name, count in summary.get("shares", {}).items():
@@ -639,7 +733,7 @@ def collect_run(run: Run, block: int, scalars: bool) -> tuple[dict, list[dict], 
     _, returns, elapsed = read_returns(run.run_dir, summary["episodes"])
     curve_rows = []
     for start in range(0, len(returns), block):
-        points = returns[start:start + block]
+        points = returns[start : start + block]
         for class_name, indices in classes.items():
             value = sum(sum(r[i] for i in indices) / len(indices) for r in points) / len(points)
             point = {**base, "class": class_name, "episode": start + len(points), "return": value}
@@ -662,9 +756,14 @@ def budgets_line(selected: list[Run]) -> str:
                 other[budget] = other.get(budget, 0) + 1
     if not other:
         return ""
-    return ("; other run folders of these experiments: " + ", ".join(f"{count} of {budget} episodes"
-            for budget, count in sorted(other.items(), key=lambda item: int(item[0]) if item[0].isdigit() else 0))
-            + " (give the --scale and --seeds they were run with)")
+    return (
+        "; other run folders of these experiments: "
+        + ", ".join(
+            f"{count} of {budget} episodes"
+            for budget, count in sorted(other.items(), key=lambda item: int(item[0]) if item[0].isdigit() else 0)
+        )
+        + " (give the --scale and --seeds they were run with)"
+    )
 
 
 def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
@@ -698,8 +797,11 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
         scalar_rows.extend(scalars)
     for line in damaged:
         print(f"damaged: {line}", file=sys.stderr)
-    print(f"found {folders} of the {len(selected)} selected runs' folders in {SWEEP_DIR}: {len(run_rows)} finished and "
-          f"collected, {unfinished} not finished, {len(damaged)} damaged" + budgets_line(selected), flush=True)
+    print(
+        f"found {folders} of the {len(selected)} selected runs' folders in {SWEEP_DIR}: {len(run_rows)} finished and "
+        f"collected, {unfinished} not finished, {len(damaged)} damaged" + budgets_line(selected),
+        flush=True,
+    )
     # the earlier rows that the runs collected now replace: theirs, and any other run of the same
     # (experiment, label, seed), e.g. a --scale smoke run of the same experiment
     collected_keys = {(r["experiment"], r["label"], str(r["seed"])) for r in run_rows}
@@ -734,31 +836,59 @@ def main() -> None:
     parser.add_argument("action", choices=["run", "list", "collect"])
     parser.add_argument("--experiments", nargs="*", default=[], help="experiment names (see list --all)")
     parser.add_argument("--all", action="store_true", help="every experiment")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None,
-                        help="default 1 2 3 4 5; with --paper-budget, the paper's six: 1 2 3 4 5 6")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="default 1 2 3 4 5; with --paper-budget, the paper's six: 1 2 3 4 5 6",
+    )
     parser.add_argument("--scale", type=float, default=1.0, help="multiplies every episode budget")
-    parser.add_argument("--paper-budget", action="store_true",
-                        help=f"the paper's {PAPER_EPISODES} episodes per run (time_n and gap_* keep theirs); "
-                             "`list` shows the core-hours it takes")
-    parser.add_argument("--jobs", type=int, default=None,
-                        help="parallel runs (default: one per core; with --backend ray, the local Ray's CPUs, or "
-                             "with --address a cap on the runs in flight, default none)")
+    parser.add_argument(
+        "--paper-budget",
+        action="store_true",
+        help=f"the paper's {PAPER_EPISODES} episodes per run (time_n and gap_* keep theirs); "
+        "`list` shows the core-hours it takes",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="parallel runs (default: one per core; with --backend ray, the local Ray's CPUs, or "
+        "with --address a cap on the runs in flight, default none)",
+    )
     parser.add_argument("--checkpoint-every", type=int, default=1000, help="episodes between a run's checkpoints")
-    parser.add_argument("--skip-collected", action="store_true",
-                        help="run: count a run whose id is in results/runs.csv as done, so that a matrix continues on "
-                             "a new machine where the earlier runs' folders are not (list marks them `collected`)")
-    parser.add_argument("--backend", choices=["local", "ray"], default="local",
-                        help="run: local (subprocesses on this machine) or ray (one Ray task per run: docs/cluster.md)")
-    parser.add_argument("--address", default=None,
-                        help="--backend ray: a running cluster's address (HOST:PORT, or auto for one started on this "
-                             "machine); without it a local Ray starts here")
-    parser.add_argument("--node-dir", default=None,
-                        help="--backend ray: where a node that does not see the sweep folder keeps its runs "
-                             "(default: its temp folder)")
-    parser.add_argument("--numerics", choices=["portable", "native"], default="portable",
-                        help="run: every run's --numerics, local or on Ray (portable, the default: the same floats "
-                             "on every x86-64 CPU with AVX2, for about 1.1-1.2x the time; docs/running.md, "
-                             "Reproducibility)")
+    parser.add_argument(
+        "--skip-collected",
+        action="store_true",
+        help="run: count a run whose id is in results/runs.csv as done, so that a matrix continues on "
+        "a new machine where the earlier runs' folders are not (list marks them `collected`)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="run: local (subprocesses on this machine) or ray (one Ray task per run: docs/cluster.md)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="--backend ray: a running cluster's address (HOST:PORT, or auto for one started on this "
+        "machine); without it a local Ray starts here",
+    )
+    parser.add_argument(
+        "--node-dir",
+        default=None,
+        help="--backend ray: where a node that does not see the sweep folder keeps its runs (default: its temp folder)",
+    )
+    parser.add_argument(
+        "--numerics",
+        choices=["portable", "native"],
+        default="portable",
+        help="run: every run's --numerics, local or on Ray (portable, the default: the same floats "
+        "on every x86-64 CPU with AVX2, for about 1.1-1.2x the time; docs/running.md, "
+        "Reproducibility)",
+    )
     parser.add_argument("--block", type=int, default=100, help="episodes per point of curves.csv")
     parser.add_argument("--scalars", action="store_true", help="collect: also dump TensorBoard scalars")
     args = parser.parse_args()
@@ -781,15 +911,27 @@ def main() -> None:
     names = list(matrix) if args.all or (args.action == "collect" and not args.experiments) else args.experiments
     unknown = [name for name in names if name not in matrix]
     if unknown or not names:
-        parser.error(f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else ""))
+        parser.error(
+            f"choose --all or --experiments among: {', '.join(matrix)}" + (f" (unknown: {unknown})" if unknown else "")
+        )
     selected = [run for name in names for run in matrix[name]]
     if args.action == "list":
         collected = collected_ids()
         lines = [status_line(run, collected) for run in selected]
         statuses = [line.split()[0] for line in lines]
         print("\n".join(lines))
-        print("\n".join(estimate_lines(selected, [r for r, state in zip(selected, statuses)
-                                                  if state != "finished" and not (state == "collected" and args.skip_collected)])))
+        print(
+            "\n".join(
+                estimate_lines(
+                    selected,
+                    [
+                        r
+                        for r, state in zip(selected, statuses)
+                        if state != "finished" and not (state == "collected" and args.skip_collected)
+                    ],
+                )
+            )
+        )
     elif args.action == "run" and args.backend == "ray":
         sweep_ray.cmd_run_ray(args, selected)
     elif args.action == "run":
@@ -798,10 +940,23 @@ def main() -> None:
     else:
         cmd_collect(args, selected)
 
+
 # The Ray backend's names, as they were when it lived here (sweep.ray_task, sweep.write_back, ...):
 # looked up in sweep_ray.py on first use, since sweep_ray imports this module.
-RAY_NAMES = ("RAY_MISSING", "RAY_RETRIES", "PROGRESS_SECONDS", "RunLost", "Board", "node_sweep_dir", "ray_task",
-             "run_files", "write_back", "say", "ray_error_line", "cmd_run_ray")
+RAY_NAMES = (
+    "RAY_MISSING",
+    "RAY_RETRIES",
+    "PROGRESS_SECONDS",
+    "RunLost",
+    "Board",
+    "node_sweep_dir",
+    "ray_task",
+    "run_files",
+    "write_back",
+    "say",
+    "ray_error_line",
+    "cmd_run_ray",
+)
 
 
 def __getattr__(name: str) -> Any:

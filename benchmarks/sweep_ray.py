@@ -140,13 +140,20 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
         return
     try:
         if args.address is None:  # "local": a new Ray on this machine, even if one is running here
-            ray.init(address="local", num_cpus=args.jobs or os.cpu_count() or 1, include_dashboard=False,
-                     log_to_driver=False, logging_level=logging.WARNING)
+            ray.init(
+                address="local",
+                num_cpus=args.jobs or os.cpu_count() or 1,
+                include_dashboard=False,
+                log_to_driver=False,
+                logging_level=logging.WARNING,
+            )
         else:
             ray.init(address=args.address, log_to_driver=False, logging_level=logging.WARNING)
     except (ConnectionError, RuntimeError, ValueError) as error:
-        sweep.fail(f"--address {args.address}: no Ray cluster there ({ray_error_line(error)}); start one with "
-             "`ray start --head` (docs/cluster.md)")
+        sweep.fail(
+            f"--address {args.address}: no Ray cluster there ({ray_error_line(error)}); start one with "
+            "`ray start --head` (docs/cluster.md)"
+        )
     except KeyboardInterrupt:  # Ray retries an unreachable address for minutes
         say("stopped before any run started")
         sys.exit(130)
@@ -158,9 +165,10 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     cpus = int(ray.cluster_resources().get("CPU", 0))
     # with an address, --jobs caps the runs in flight (a shared cluster); else Ray fills every CPU
     window = args.jobs if args.address is not None and args.jobs else len(todo)
-    say(f"{counts}, on Ray: {cpus} CPUs "
-        f"on {len(nodes)} node{'s' if len(nodes) != 1 else ''}"
-        + (f", {window} at a time" if window < len(todo) else ""))
+    say(
+        f"{counts}, on Ray: {cpus} CPUs "
+        f"on {len(nodes)} node{'s' if len(nodes) != 1 else ''}" + (f", {window} at a time" if window < len(todo) else "")
+    )
     say(sweep.todo_estimate(todo))
     os.makedirs(sweep.SWEEP_DIR, exist_ok=True)
     token = f".ray-{uuid.uuid4().hex}"  # a worker that sees this file sees the driver's sweep folder
@@ -168,8 +176,11 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
         f.write(f"written by the sweep driver on {socket.gethostname()}, pid {os.getpid()}\n")
     task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=[RunLost])(ray_task)
     # the board on the driver's node (soft): it lives and dies with the sweep, not with a worker node
-    board = ray.remote(num_cpus=0)(Board).options(scheduling_strategy=NodeAffinitySchedulingStrategy(
-        ray.get_runtime_context().get_node_id(), soft=True)).remote()
+    board = (
+        ray.remote(num_cpus=0)(Board)
+        .options(scheduling_strategy=NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True))
+        .remote()
+    )
     queue, refs = list(todo), {}
     done: list[sweep.Run] = []
     failed: list[sweep.Run] = []
@@ -178,9 +189,15 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     def submit() -> None:
         while queue and len(refs) < window:
             run = queue.pop(0)
-            job = {"run": {f.name: getattr(run, f.name) for f in fields(run)},  # plain data: no class to unpickle
-                   "checkpoint_every": args.checkpoint_every, "numerics": args.numerics, "sweep_dir": sweep.SWEEP_DIR,
-                   "token": token, "node_dir": args.node_dir, "board": board}
+            job = {
+                "run": {f.name: getattr(run, f.name) for f in fields(run)},  # plain data: no class to unpickle
+                "checkpoint_every": args.checkpoint_every,
+                "numerics": args.numerics,
+                "sweep_dir": sweep.SWEEP_DIR,
+                "token": token,
+                "node_dir": args.node_dir,
+                "board": board,
+            }
             refs[task.remote(job)] = run
 
     def counts() -> tuple[int, int, int, int]:
@@ -195,8 +212,9 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
     def progress(now: tuple[int, int, int, int] | None = None) -> str:
         ended = len(done) + len(failed)
         left = (time.time() - start) / ended * (len(todo) - ended) if ended else None
-        return ("done {}, running {}, failed {}, pending {}".format(*(now or counts()))
-                + (f", about {left / 60:.0f} min left" if left is not None else ""))
+        return "done {}, running {}, failed {}, pending {}".format(*(now or counts())) + (
+            f", about {left / 60:.0f} min left" if left is not None else ""
+        )
 
     def finish(ref: Any) -> None:
         run = refs.pop(ref)
@@ -212,8 +230,10 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
             write_back(run, result["files"])
         state = sweep.status_or_failed(run)
         (done if state == "finished" else failed).append(run)
-        say(f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: {state} (exit {result['code']}) in "
-            f"{result['seconds'] / 60:.1f} min on {result['node']}; {progress()}")
+        say(
+            f"[{len(done) + len(failed)}/{len(todo)}] {run.run_id}: {state} (exit {result['code']}) in "
+            f"{result['seconds'] / 60:.1f} min on {result['node']}; {progress()}"
+        )
 
     try:
         try:
@@ -230,8 +250,10 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
                 if ready or now != last_counts or time.time() - last_line > PROGRESS_SECONDS:
                     last_counts, last_line = now, time.time()
         except KeyboardInterrupt:
-            say("stopping: each running run checkpoints and stops, and no other starts; the same command continues "
-                "them (Ctrl-C again: stop at once, losing what each did since its last checkpoint)")
+            say(
+                "stopping: each running run checkpoints and stops, and no other starts; the same command continues "
+                "them (Ctrl-C again: stop at once, losing what each did since its last checkpoint)"
+            )
             queue.clear()
             for ref in refs:
                 ray.cancel(ref)  # not force: the task gets KeyboardInterrupt and passes it to its run
@@ -245,8 +267,14 @@ def cmd_run_ray(args: argparse.Namespace, selected: list[sweep.Run]) -> None:
             left = len(todo) - len(done) - len(failed)
             say(f"stopped: {len(done)} finished, {len(failed)} failed; {left} to continue with the same command")
             sys.exit(130)
-        say(f"{len(done)} finished, {len(failed)} failed" + (" (`list` says why; the same command runs the failed ones "
-            f"again; their logs: {sweep.SWEEP_DIR}/<run id>.log)" if failed else ""))
+        say(
+            f"{len(done)} finished, {len(failed)} failed"
+            + (
+                f" (`list` says why; the same command runs the failed ones again; their logs: {sweep.SWEEP_DIR}/<run id>.log)"
+                if failed
+                else ""
+            )
+        )
         if failed:
             sys.exit(1)
     finally:

@@ -74,10 +74,18 @@ def package_version(package: str) -> str:
 def git_state(checkout: str = ROOT) -> dict[str, str | bool | None]:
     """The checkout's commit and whether tracked files differ from it (None where git cannot tell)."""
     try:
-        commit = subprocess.run(["git", "-C", checkout, "rev-parse", "HEAD"], capture_output=True, text=True,
-                                check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", checkout, "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip() != ""
+        commit = subprocess.run(
+            ["git", "-C", checkout, "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = (
+            subprocess.run(
+                ["git", "-C", checkout, "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+            != ""
+        )
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
     return {"commit": commit, "dirty": dirty}
@@ -85,6 +93,13 @@ def git_state(checkout: str = ROOT) -> dict[str, str | bool | None]:
 
 def machine_stamp(checkout: str = ROOT) -> dict:
     """The machine, the versions and the commit a timing was taken with (for a results file)."""
-    return {"platform": platform.platform(), "processor": platform.processor(), "cpu_model": cpu_model(),
-            "cpu_count": os.cpu_count(), "python": platform.python_version(),
-            "torch": package_version("torch"), "numpy": package_version("numpy"), **git_state(checkout)}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor(),
+        "cpu_model": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "torch": package_version("torch"),
+        "numpy": package_version("numpy"),
+        **git_state(checkout),
+    }

@@ -47,12 +47,26 @@ from typing import NoReturn
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
 # what a student copy holds: the project without its results, benchmarks and history
-COPIED = ("maddpg.py", "maddpg_ps.py", "mpe_utils.py", "requirements.txt", "pytest.ini", "tests", "classroom",
-          "docs/implementation.md")  # the departures (Dn) and choices (In) that the scripts' comments name
+COPIED = (
+    "maddpg.py",
+    "maddpg_ps.py",
+    "mpe_utils.py",
+    "requirements.txt",
+    "pytest.ini",
+    "tests",
+    "classroom",
+    "docs/implementation.md",
+)  # the departures (Dn) and choices (In) that the scripts' comments name
 # tests of what a copy does not hold (benchmarks/): left out, so that any pytest command works in a copy
-NOT_COPIED_TESTS = ("test_peers.py", "test_speed.py", "test_sweep.py", "test_sweep_ray.py", "test_sweep_faults.py",
-                    "test_numerics.py",
-                    "test_classroom.py")  # the kit's own tests hold answers (a soft update, a near critic_target)
+NOT_COPIED_TESTS = (
+    "test_peers.py",
+    "test_speed.py",
+    "test_sweep.py",
+    "test_sweep_ray.py",
+    "test_sweep_faults.py",
+    "test_numerics.py",
+    "test_classroom.py",
+)  # the kit's own tests hold answers (a soft update, a near critic_target)
 # per test, and per training run: a solution that hangs fails its line and the grader goes on
 # (grade --test-seconds, --training-seconds; ASSIGN_TEST_SECONDS still sets the first's default)
 TEST_SECONDS = float(os.environ.get("ASSIGN_TEST_SECONDS", "120"))
@@ -128,55 +142,107 @@ def share_within_class_extras_(networks: dict[str, list[nn.Module]], indices: li
 
 
 EXERCISES = [
-    Exercise("gumbel_softmax_sample", "MADDPG [L5]: a = softmax(logits - log(-log u)), per action part",
-             ("tests/test_units.py::test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part",
-              "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits"),
-             twins=(("act_numpy", ACT_NUMPY_THROUGH_THE_EXERCISE),)),
-    Exercise("critic_target", "MADDPG [L11], Eq. (6): y = r_i + gamma * Q'_i(x', a')",
-             ("tests/test_units.py::test_critic_target_hand_values",
-              "tests/test_units.py::test_critic_target_other_values_drawn_now")),
-    Exercise("critic_loss", "MADDPG [L12], Eq. (5): mean((Q_i(x, a) - y)^2)",
-             ("tests/test_units.py::test_critic_loss_is_mean_squared_error_without_half",
-              "tests/test_units.py::test_critic_loss_other_values_drawn_now")),
-    Exercise("actor_loss", "MADDPG [L13], Eq. (4): -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + c * mean(logits^2)",
-             ("tests/test_units.py::test_actor_loss_hand_values", "tests/test_units.py::test_actor_loss_other_values_drawn_now")),
-    Exercise("replace_agent_action", "MADDPG [L13]: agent i's action from its policy, the others' from D",
-             ("tests/test_units.py::test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient",
-              "tests/test_units.py::test_replace_agent_action_other_layouts_drawn_now")),
-    Exercise("clip_grad_norm_per_tensor_", "openai/maddpg: tf.clip_by_norm on every gradient tensor",
-             ("tests/test_units.py::test_clip_is_per_tensor_like_tf_clip_by_norm",
-              "tests/test_units.py::test_clip_scales_each_tensor_to_its_own_norm")),
-    Exercise("soft_update_", "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
-             ("tests/test_units.py::test_soft_update_hand_values", "tests/test_units.py::test_soft_update_other_tau_drawn_now")),
-    Exercise("policy_evolution", "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
-             ("tests/test_policy_evolution.py",)),
-    Exercise("shares_due", "MADDPG-PS [Alg1 L12]: shares due, the remainder carried (I3, I4)",
-             ("tests/test_ps.py::test_shares_due_counts_intervals_and_carries_the_remainder",
-              "tests/test_ps.py::test_any_interval_is_kept_on_average")),
-    Exercise("share_interval", "MADDPG-PS [Alg1 L12]: the interval's schedule (I4)",
-             ("tests/test_ps.py::test_share_interval_schedule",
-              "tests/test_ps.py::test_linear_schedule_ramps_from_one_share_per_evolution_to_two")),
-    Exercise("share_within_class_", "MADDPG-PS [Alg1 L13]-[Alg1 L15]: theta_k <- a theta_i + (1 - a) theta_k",
-             ("tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
-              "tests/test_ps.py::test_alpha_zero_changes_nothing",
-              "tests/test_ps.py::test_soft_sharing_hand_values",
-              "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
-              "tests/test_ps.py::test_share_noise_is_added_to_what_each_agent_receives",
-              "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
-              "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
-              "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
-              "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
-             core=("tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
-                   "tests/test_ps.py::test_alpha_zero_changes_nothing",
-                   "tests/test_ps.py::test_soft_sharing_hand_values",
-                   "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
-                   "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
-                   "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically"),
-             core_implements="MADDPG-PS [Alg1 L13]-[Alg1 L15], the paper's update alone: theta_k <- a theta_i + "
-                             "(1 - a) theta_k for each network in share_nets",
-             given=SHARE_GIVEN, helper=SHARE_EXTRAS,
-             given_parts="the share noise (--share-noise), the aligned critic columns (--critic-slots aligned) and "
-                         "the shared optimizer state (--share-optimizer-state)"),
+    Exercise(
+        "gumbel_softmax_sample",
+        "MADDPG [L5]: a = softmax(logits - log(-log u)), per action part",
+        (
+            "tests/test_units.py::test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part",
+            "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits",
+        ),
+        twins=(("act_numpy", ACT_NUMPY_THROUGH_THE_EXERCISE),),
+    ),
+    Exercise(
+        "critic_target",
+        "MADDPG [L11], Eq. (6): y = r_i + gamma * Q'_i(x', a')",
+        (
+            "tests/test_units.py::test_critic_target_hand_values",
+            "tests/test_units.py::test_critic_target_other_values_drawn_now",
+        ),
+    ),
+    Exercise(
+        "critic_loss",
+        "MADDPG [L12], Eq. (5): mean((Q_i(x, a) - y)^2)",
+        (
+            "tests/test_units.py::test_critic_loss_is_mean_squared_error_without_half",
+            "tests/test_units.py::test_critic_loss_other_values_drawn_now",
+        ),
+    ),
+    Exercise(
+        "actor_loss",
+        "MADDPG [L13], Eq. (4): -mean(Q_i(x, a_1..mu_i(o_i)..a_N)) + c * mean(logits^2)",
+        ("tests/test_units.py::test_actor_loss_hand_values", "tests/test_units.py::test_actor_loss_other_values_drawn_now"),
+    ),
+    Exercise(
+        "replace_agent_action",
+        "MADDPG [L13]: agent i's action from its policy, the others' from D",
+        (
+            "tests/test_units.py::test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient",
+            "tests/test_units.py::test_replace_agent_action_other_layouts_drawn_now",
+        ),
+    ),
+    Exercise(
+        "clip_grad_norm_per_tensor_",
+        "openai/maddpg: tf.clip_by_norm on every gradient tensor",
+        (
+            "tests/test_units.py::test_clip_is_per_tensor_like_tf_clip_by_norm",
+            "tests/test_units.py::test_clip_scales_each_tensor_to_its_own_norm",
+        ),
+    ),
+    Exercise(
+        "soft_update_",
+        "MADDPG [L15]: theta' <- tau theta + (1 - tau) theta'",
+        ("tests/test_units.py::test_soft_update_hand_values", "tests/test_units.py::test_soft_update_other_tau_drawn_now"),
+    ),
+    Exercise(
+        "policy_evolution",
+        "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
+        ("tests/test_policy_evolution.py",),
+    ),
+    Exercise(
+        "shares_due",
+        "MADDPG-PS [Alg1 L12]: shares due, the remainder carried (I3, I4)",
+        (
+            "tests/test_ps.py::test_shares_due_counts_intervals_and_carries_the_remainder",
+            "tests/test_ps.py::test_any_interval_is_kept_on_average",
+        ),
+    ),
+    Exercise(
+        "share_interval",
+        "MADDPG-PS [Alg1 L12]: the interval's schedule (I4)",
+        (
+            "tests/test_ps.py::test_share_interval_schedule",
+            "tests/test_ps.py::test_linear_schedule_ramps_from_one_share_per_evolution_to_two",
+        ),
+    ),
+    Exercise(
+        "share_within_class_",
+        "MADDPG-PS [Alg1 L13]-[Alg1 L15]: theta_k <- a theta_i + (1 - a) theta_k",
+        (
+            "tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
+            "tests/test_ps.py::test_alpha_zero_changes_nothing",
+            "tests/test_ps.py::test_soft_sharing_hand_values",
+            "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
+            "tests/test_ps.py::test_share_noise_is_added_to_what_each_agent_receives",
+            "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
+            "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
+            "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",
+            "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically",
+        ),
+        core=(
+            "tests/test_ps.py::test_alpha_one_copies_within_the_class_only",
+            "tests/test_ps.py::test_alpha_zero_changes_nothing",
+            "tests/test_ps.py::test_soft_sharing_hand_values",
+            "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
+            "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
+            "tests/test_ps.py::test_repeated_shares_move_each_listed_network_geometrically",
+        ),
+        core_implements="MADDPG-PS [Alg1 L13]-[Alg1 L15], the paper's update alone: theta_k <- a theta_i + "
+        "(1 - a) theta_k for each network in share_nets",
+        given=SHARE_GIVEN,
+        helper=SHARE_EXTRAS,
+        given_parts="the share noise (--share-noise), the aligned critic columns (--critic-slots aligned) and "
+        "the shared optimizer state (--share-optimizer-state)",
+    ),
 ]
 BY_NAME = {exercise.name: exercise for exercise in EXERCISES}
 
@@ -192,6 +258,7 @@ LEARNING = "learning"  # the training runs' line in the score, with points of it
 class Assignment:
     """What is graded and how much each part counts: the teacher's record (make's manifest), or,
     without one, the teacher's --functions or the copy's assignment.json at 1 point a part."""
+
     exercises: list[Exercise]
     points: dict[str, float] = field(default_factory=dict)  # function name, or LEARNING: its points (default 1)
     core: bool = False  # make --core: the paper's part of each function that has one, the rest given
@@ -224,9 +291,14 @@ def blank_function(source: str, name: str, body: str) -> str:
     node = functions_of_source(source)[name]
     lines = source.splitlines(keepends=True)
     first_body = node.body[0]
-    keep_until = first_body.end_lineno if isinstance(first_body, ast.Expr) and isinstance(
-        getattr(first_body, "value", None), ast.Constant) and isinstance(first_body.value.value, str) else node.body[0].lineno - 1
-    return "".join(lines[:keep_until]) + body + "".join(lines[node.end_lineno:])
+    keep_until = (
+        first_body.end_lineno
+        if isinstance(first_body, ast.Expr)
+        and isinstance(getattr(first_body, "value", None), ast.Constant)
+        and isinstance(first_body.value.value, str)
+        else node.body[0].lineno - 1
+    )
+    return "".join(lines[:keep_until]) + body + "".join(lines[node.end_lineno :])
 
 
 def functions_of_source(source: str) -> dict[str, ast.FunctionDef]:
@@ -252,8 +324,10 @@ def cmd_list(tests: bool = False) -> None:
         return list_tests()
     print(f"{'function':30s} {'where':36s} {'implements':80s} tests")
     for exercise in EXERCISES:
-        print(f"{exercise.name:30s} {', '.join(places_of(exercise.name)):36s} {exercise.implements:80s} "
-              f"{' '.join(exercise.tests)}")
+        print(
+            f"{exercise.name:30s} {', '.join(places_of(exercise.name)):36s} {exercise.implements:80s} "
+            f"{' '.join(exercise.tests)}"
+        )
 
 
 def places_of(name: str, root: str = ROOT) -> list[str]:
@@ -269,8 +343,11 @@ def reference_lines(name: str) -> list[str]:
             source = f.read().splitlines()
         node = functions_of(os.path.join(ROOT, script))[name]
         first = node.body[1] if len(node.body) > 1 and ast.get_docstring(node) is not None else node.body[0]
-        lines += [line.strip() for line in source[first.lineno - 1:node.end_lineno]
-                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+        lines += [
+            line.strip()
+            for line in source[first.lineno - 1 : node.end_lineno]
+            if len(line.strip()) >= 12 and not line.strip().startswith("#")
+        ]
     return lines
 
 
@@ -285,7 +362,11 @@ def tests_of_node(node: str) -> list[tuple[str, str]]:
         raise KitError(f"cannot read {path}: {error.strerror}") from None
     found = []
     for function in ast.parse(source).body:
-        if not isinstance(function, ast.FunctionDef) or not function.name.startswith("test_") or name not in ("", function.name):
+        if (
+            not isinstance(function, ast.FunctionDef)
+            or not function.name.startswith("test_")
+            or name not in ("", function.name)
+        ):
             continue
         docstring = ast.get_docstring(function)
         if docstring:
@@ -304,7 +385,9 @@ def list_tests() -> None:
     for exercise in EXERCISES:
         print(f"{exercise.name}  {', '.join(places_of(exercise.name))}  {exercise.implements}")
         for node in exercise.tests:
-            beyond = "  (beyond the paper: not graded under make --core)" if exercise.core and node not in exercise.core else ""
+            beyond = (
+                "  (beyond the paper: not graded under make --core)" if exercise.core and node not in exercise.core else ""
+            )
             for test, what in tests_of_node(node):
                 if any(answer in what for answer in answers):
                     what = "(what it checks would quote the answer; see the test)"
@@ -392,8 +475,12 @@ def change_outside_exercises(student: str, reference: str, exercises: list[Exerc
     for ours, yours in zip(theirs.body, mine.body):
         if ast.dump(ours) != ast.dump(yours):
             what = getattr(yours, "name", type(yours).__name__)
-            if what in given and what == getattr(ours, "name", None) and ast.dump(ours.body[-1]) == ast.dump(yours.body[-1]) \
-                    and ast.dump(ours.args) == ast.dump(yours.args):
+            if (
+                what in given
+                and what == getattr(ours, "name", None)
+                and ast.dump(ours.body[-1]) == ast.dump(yours.body[-1])
+                and ast.dump(ours.args) == ast.dump(yours.args)
+            ):
                 return f"the given first lines of {what} (make --core) changed, at line {yours.lineno}; keep them"
             return f"changed outside the exercise bodies, at line {yours.lineno} ({what})"
     return "changed outside the exercise bodies (top-level statements added or removed)"
@@ -404,15 +491,19 @@ def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> s
     rows, given = [], []
     for exercise in exercises:
         cored = core and bool(exercise.core)
-        rows.append(f"| `{exercise.name}` | {', '.join(places_of(exercise.name, out))} | "
-                    f"{exercise.core_implements if cored else exercise.implements} |")
+        rows.append(
+            f"| `{exercise.name}` | {', '.join(places_of(exercise.name, out))} | "
+            f"{exercise.core_implements if cored else exercise.implements} |"
+        )
         if cored:
             helper = functions_of_source(exercise.helper).popitem()[0]
             graded = ", ".join(f"`{node.split('::')[-1]}`" for node in exercise.core)
-            given.append(f"`{exercise.name}`: write the paper's update only. The parts beyond the paper, "
-                         f"{exercise.given_parts}, are given: the `if` that starts the body hands them to "
-                         f"`{helper}` (just below it), which calls your function back for the update itself. "
-                         f"Keep that `if`. Graded by the tests of the paper's part: {graded}.")
+            given.append(
+                f"`{exercise.name}`: write the paper's update only. The parts beyond the paper, "
+                f"{exercise.given_parts}, are given: the `if` that starts the body hands them to "
+                f"`{helper}` (just below it), which calls your function back for the update itself. "
+                f"Keep that `if`. Graded by the tests of the paper's part: {graded}."
+            )
     both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
     commands = []
     for exercise in exercises:  # -k NAME where every graded test's name holds the function's, else the tests
@@ -529,8 +620,9 @@ def write_json_atomically(path: str, value: object) -> None:
     write_atomically(path, json.dumps(value, indent=2) + "\n")
 
 
-def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None,
-             core: bool = False) -> None:
+def cmd_make(
+    names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None, core: bool = False
+) -> None:
     exercises = check_names(names)
     core = check_core(exercises, core)
     points = parse_points(points_specs or [], exercises)
@@ -550,20 +642,33 @@ def cmd_make(names: list[str], out: str, points_specs: list[str] | None = None, 
         with open(os.path.join(out, "assignment.json"), "w") as f:
             json.dump({"functions": [exercise.name for exercise in exercises], "core": core}, f, indent=2)
         # the teacher's record: what was set, what each part counts, and what make wrote
-        write_json_atomically(manifest, {"copy": os.path.abspath(out), "functions": [e.name for e in exercises],
-                                         "core": core, "points": points, "scoring": SCORING, "files": files_of(out)})
+        write_json_atomically(
+            manifest,
+            {
+                "copy": os.path.abspath(out),
+                "functions": [e.name for e in exercises],
+                "core": core,
+                "points": points,
+                "scoring": SCORING,
+                "files": files_of(out),
+            },
+        )
     except (OSError, KitError) as error:  # nothing half-written: the folder was new or empty
         shutil.rmtree(out, ignore_errors=True)
         raise KitError(f"cannot write the copy to {out}: {getattr(error, 'strerror', None) or error}") from None
     written = [f"{e.name} (the paper's part; the rest given)" if core and e.core else e.name for e in exercises]
-    print(f"wrote a student copy to {out}: {', '.join(written)} to write; "
-          f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
-          f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}")
+    print(
+        f"wrote a student copy to {out}: {', '.join(written)} to write; "
+        f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
+        f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}"
+    )
 
 
-SCORING = ("a function scores its points times the share of its tests passed (2 of 3 tests: 2/3 of its points); "
-           "learning, its points times the share of the training runs that learn; nothing, if a script changed "
-           "outside the exercise bodies")
+SCORING = (
+    "a function scores its points times the share of its tests passed (2 of 3 tests: 2/3 of its points); "
+    "learning, its points times the share of the training runs that learn; nothing, if a script changed "
+    "outside the exercise bodies"
+)
 
 
 VERDICT_PLUGIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kit_verdict.py")
@@ -583,11 +688,18 @@ def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False)
         command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", "-p", "kit_verdict", node]
         # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width; the
         # shell's working folders would name the project's
-        env = {**{k: v for k, v in os.environ.items() if k not in ("PWD", "OLDPWD", "PYTHONPATH")}, "OMP_NUM_THREADS": "1",
-               "PYTHONDONTWRITEBYTECODE": "1", "COLUMNS": "400", "PYTHONPATH": private, "KIT_VERDICT_FD": str(read_end)}
+        env = {
+            **{k: v for k, v in os.environ.items() if k not in ("PWD", "OLDPWD", "PYTHONPATH")},
+            "OMP_NUM_THREADS": "1",
+            "PYTHONDONTWRITEBYTECODE": "1",
+            "COLUMNS": "400",
+            "PYTHONPATH": private,
+            "KIT_VERDICT_FD": str(read_end),
+        }
         try:
-            result = subprocess.run(command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env,
-                                    pass_fds=(read_end,))
+            result = subprocess.run(
+                command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env, pass_fds=(read_end,)
+            )
         except subprocess.TimeoutExpired:
             return False, f"timed out after {timeout:.0f} s", ""
         finally:
@@ -601,12 +713,14 @@ def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False)
     if verdict.get("nonce") == nonce and verdict.get("passed"):
         return True, lines[-1], ""
     if verdict.get("nonce") != nonce:  # the process ended before pytest's report: an exit inside the code, a crash
-        lines.append(f"the test process ended (exit status {result.returncode}) without the grader's verdict: "
-                     f"the code under test ended it before the test could pass")
+        lines.append(
+            f"the test process ended (exit status {result.returncode}) without the grader's verdict: "
+            f"the code under test ended it before the test could pass"
+        )
     whole = f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}\n" if verbose else ""
     # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
     # else the first error line, else its last line
-    failed = [line[len("FAILED "):] for line in lines if line.startswith(("FAILED ", "ERROR "))]
+    failed = [line[len("FAILED ") :] for line in lines if line.startswith(("FAILED ", "ERROR "))]
     errors = [line[2:].strip() for line in lines if line.startswith("E ")]
     return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1], whole
 
@@ -614,6 +728,7 @@ def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False)
 @dataclass
 class Row:
     """One line of the score table: a check, a function's tests, or a training run."""
+
     name: str
     tests: str  # "2/3", or "-"
     verdict: str  # pass, FAIL, skipped
@@ -624,6 +739,7 @@ class Row:
 class Scored:
     """One entry of the results (Gradescope's "tests"): a function, the learning line, or a check
     worth no points (only the exercise bodies changed)."""
+
     name: str
     score: float
     max_score: float
@@ -632,13 +748,19 @@ class Scored:
     kind: str = "function"  # or "check" (no points), LEARNING
 
     def as_json(self) -> dict:
-        return {"name": self.name, "score": self.score, "max_score": self.max_score,
-                "status": "passed" if self.passed else "failed", "output": self.output}
+        return {
+            "name": self.name,
+            "score": self.score,
+            "max_score": self.max_score,
+            "status": "passed" if self.passed else "failed",
+            "output": self.output,
+        }
 
 
 @dataclass
 class Graded:
     """A copy's grade: the table, the score, and what was printed."""
+
     rows: list[Row]
     scored: list[Scored]
     all_passed: bool
@@ -655,8 +777,11 @@ class Graded:
 
     def results_json(self) -> dict:
         """Gradescope's autograder results (results.json)."""
-        return {"score": self.score, "execution_time": round(self.seconds, 1),
-                "tests": [item.as_json() for item in self.scored]}
+        return {
+            "score": self.score,
+            "execution_time": round(self.seconds, 1),
+            "tests": [item.as_json() for item in self.scored],
+        }
 
 
 def rounded(value: float) -> float:
@@ -673,8 +798,10 @@ def assignment_of(directory: str, teacher: Assignment | None) -> tuple[Assignmen
         return teacher, ""
     path = os.path.join(directory, "assignment.json")
     if not os.path.isfile(path):
-        raise KitError(f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
-                       "or name the functions with --manifest or --functions")
+        raise KitError(
+            f"{directory!r} has no assignment.json; make one with: python classroom/assign.py make, "
+            "or name the functions with --manifest or --functions"
+        )
     try:
         with open(path) as f:
             recorded = json.load(f)
@@ -684,8 +811,10 @@ def assignment_of(directory: str, teacher: Assignment | None) -> tuple[Assignmen
             raise TypeError
     except (ValueError, KeyError, TypeError, AttributeError):
         raise KitError(f"{path} is not an assignment (a JSON object with a list of functions)") from None
-    return Assignment(exercises, core=core), (f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
-                                   "--manifest or --functions makes your list decide")
+    return Assignment(exercises, core=core), (
+        f"grading the functions that {path} lists ({', '.join(e.name for e in exercises)}); "
+        "--manifest or --functions makes your list decide"
+    )
 
 
 def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
@@ -705,7 +834,8 @@ def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
         if not isinstance(core, bool):
             raise TypeError
         if not set(points) <= {e.name for e in exercises} | {LEARNING} or not all(
-                math.isfinite(value) and value >= 0 for value in points.values()):
+            math.isfinite(value) and value >= 0 for value in points.values()
+        ):
             raise ValueError
     except (KeyError, TypeError, ValueError, AttributeError):
         raise KitError(f"{path} is not a teacher manifest (make writes one: functions, points, files)") from None
@@ -734,13 +864,22 @@ def project_changed(teacher: Assignment, files: dict[str, str]) -> None:
         with open(os.path.join(ROOT, script)) as f:
             today = hashlib.sha256(student_source(f.read(), teacher.exercises, teacher.core).encode()).hexdigest()
         if script in files and files[script] != today:
-            print(f"note: the project's {script} has changed since make wrote this manifest's copy; the check that "
-                  "only the exercise bodies changed compares with today's", flush=True)
+            print(
+                f"note: the project's {script} has changed since make wrote this manifest's copy; the check that "
+                "only the exercise bodies changed compares with today's",
+                flush=True,
+            )
 
 
-def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_seconds: float = TEST_SECONDS,
-               training_seconds: float = LEARNING_SECONDS, files: dict[str, str] | None = None,
-               verbose: bool = False) -> Graded:
+def grade_copy(
+    directory: str,
+    teacher: Assignment | None,
+    training: bool,
+    test_seconds: float = TEST_SECONDS,
+    training_seconds: float = LEARNING_SECONDS,
+    files: dict[str, str] | None = None,
+    verbose: bool = False,
+) -> Graded:
     """Grade one copy. `teacher` (the manifest, or --functions) decides what is graded; without it
     the copy's assignment.json does, which a student can edit: the line before the table says so."""
     started = time.monotonic()
@@ -773,15 +912,27 @@ def grade_copy(directory: str, teacher: Assignment | None, training: bool, test_
     return graded
 
 
-def grade_in(directory: str, assignment: Assignment, training: bool, test_seconds: float = TEST_SECONDS,
-             training_seconds: float = LEARNING_SECONDS, changes: dict[str, str] | None = None,
-             verbose: bool = False) -> Graded:
+def grade_in(
+    directory: str,
+    assignment: Assignment,
+    training: bool,
+    test_seconds: float = TEST_SECONDS,
+    training_seconds: float = LEARNING_SECONDS,
+    changes: dict[str, str] | None = None,
+    verbose: bool = False,
+) -> Graded:
     rows, scored, log, all_passed = [], [], [], True
     changes = changes or {}
     for script in SCRIPTS:  # a script changed outside the exercises fails, whatever its tests say
         change = changes.get(script)
-        rows.append(Row(f"{script}: only the exercises changed", "0/1" if change else "1/1", "FAIL" if change else "pass",
-                        [change] if change else []))
+        rows.append(
+            Row(
+                f"{script}: only the exercises changed",
+                "0/1" if change else "1/1",
+                "FAIL" if change else "pass",
+                [change] if change else [],
+            )
+        )
         scored.append(Scored(f"{script}: only the exercises changed", 0, 0, change or "pass", change is None, "check"))
         all_passed &= change is None
     # a hook outside the bodies can make any test pass: then no test's result is worth points
@@ -791,13 +942,23 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
         results = [run_pytest(directory, node, test_seconds, verbose) for node in tests]
         log.extend(whole for _, _, whole in results if whole)
         passed = sum(ok for ok, _, _ in results)
-        failures = [detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
-                    for node, (ok, detail, _) in zip(tests, results) if not ok]
+        failures = [
+            detail if "::" in detail else f"{node.split('::')[-1]}: {detail}"
+            for node, (ok, detail, _) in zip(tests, results)
+            if not ok
+        ]
         rows.append(Row(exercise.name, f"{passed}/{len(results)}", "pass" if passed == len(results) else "FAIL", failures))
         points = assignment.points_of(exercise.name)
         output = "\n".join([f"{passed}/{len(results)} tests passed", *failures, *([untrusted] if untrusted else [])])
-        scored.append(Scored(exercise.name, 0 if untrusted else rounded(points * passed / len(results)), points, output,
-                             passed == len(results)))
+        scored.append(
+            Scored(
+                exercise.name,
+                0 if untrusted else rounded(points * passed / len(results)),
+                points,
+                output,
+                passed == len(results),
+            )
+        )
         all_passed &= passed == len(results)
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
         reason = "a function above fails its tests: the training runs would only use it"
@@ -807,17 +968,27 @@ def grade_in(directory: str, assignment: Assignment, training: bool, test_second
         scripts = sorted({script for exercise in assignment.exercises for script in scripts_defining(exercise.name)})
         learned = []
         for script in scripts:
-            ok, detail, whole = run_pytest(directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
-                                           training_seconds, verbose)
+            ok, detail, whole = run_pytest(
+                directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]", training_seconds, verbose
+            )
             log.extend([whole] if whole else [])
-            rows.append(Row(f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL",
-                            [] if ok else [detail]))
+            rows.append(
+                Row(f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL", [] if ok else [detail])
+            )
             learned.append(f"{script} learns" if ok else f"{script} does not learn: {detail}")
             all_passed &= ok
         points = assignment.points_of(LEARNING)
         passed = sum(line.endswith(" learns") for line in learned)
-        scored.append(Scored(LEARNING, 0 if untrusted else rounded(points * passed / len(scripts)), points,
-                             "\n".join(learned), passed == len(scripts), LEARNING))
+        scored.append(
+            Scored(
+                LEARNING,
+                0 if untrusted else rounded(points * passed / len(scripts)),
+                points,
+                "\n".join(learned),
+                passed == len(scripts),
+                LEARNING,
+            )
+        )
     log.append(f"{'function':40s} {'tests':7s} verdict")
     for row in rows:
         log.append(f"{row.name:40s} {row.tests:7s} {row.verdict}")
@@ -847,8 +1018,11 @@ def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str
     if submissions:
         if not os.path.isdir(submissions):
             raise KitError(f"--submissions {submissions!r} does not exist or is not a folder")
-        names = sorted(name for name in os.listdir(submissions)
-                       if os.path.isdir(os.path.join(submissions, name)) and not name.startswith("."))
+        names = sorted(
+            name
+            for name in os.listdir(submissions)
+            if os.path.isdir(os.path.join(submissions, name)) and not name.startswith(".")
+        )
         if not names:
             raise KitError(f"--submissions {submissions!r} has no subfolders; it holds one folder per submission")
         return [(name, os.path.join(submissions, name)) for name in names]
@@ -860,8 +1034,9 @@ def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str
 def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
     """One row per copy: its total, each function's score and learning's (empty: not graded),
     whether it passed fully, and what stopped it."""
-    functions = list(dict.fromkeys(item.name for _, result, _ in graded if result
-                                   for item in result.scored if item.kind == "function"))
+    functions = list(
+        dict.fromkeys(item.name for _, result, _ in graded if result for item in result.scored if item.kind == "function")
+    )
     text = io.StringIO()
     writer = csv.writer(text)
     writer.writerow(["submission", "total", "max_score", *functions, LEARNING, "passed", "note"])
@@ -871,38 +1046,63 @@ def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
             continue
         by_name = {item.name: item.score for item in result.scored}
         notes = [f"{item.name}: {item.output}" for item in result.scored if item.kind == "check" and not item.passed]
-        writer.writerow([name, result.score, result.max_score, *[by_name.get(f, "") for f in functions],
-                         by_name.get(LEARNING, ""), "yes" if result.all_passed else "no", "; ".join(notes)])
+        writer.writerow(
+            [
+                name,
+                result.score,
+                result.max_score,
+                *[by_name.get(f, "") for f in functions],
+                by_name.get(LEARNING, ""),
+                "yes" if result.all_passed else "no",
+                "; ".join(notes),
+            ]
+        )
     return text.getvalue()
 
 
-def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST_SECONDS,
-              training_seconds: float = LEARNING_SECONDS, functions: list[str] | None = None,
-              manifest: str | None = None, json_path: str | None = None, verbose: bool = False,
-              submissions: str | None = None, jobs: int = 1, csv_path: str | None = None, core: bool = False) -> int:
+def cmd_grade(
+    directories: list[str],
+    training: bool,
+    test_seconds: float = TEST_SECONDS,
+    training_seconds: float = LEARNING_SECONDS,
+    functions: list[str] | None = None,
+    manifest: str | None = None,
+    json_path: str | None = None,
+    verbose: bool = False,
+    submissions: str | None = None,
+    jobs: int = 1,
+    csv_path: str | None = None,
+    core: bool = False,
+) -> int:
     """Grade one copy (bad input: exit 2) or a class (a bad copy is its own row, the others go on);
     exit 0 only when every copy passed fully."""
     if manifest and functions:
         raise KitError("--manifest and --functions both say what is graded; give one")
     if core and not functions:
-        raise KitError("--core goes with --functions (the manifest, or the copy's assignment.json, says whether the "
-                       "copy was made with make --core)")
+        raise KitError(
+            "--core goes with --functions (the manifest, or the copy's assignment.json, says whether the "
+            "copy was made with make --core)"
+        )
     if jobs < 1:
         raise KitError(f"--jobs must be >= 1, got {jobs}")
     copies = copies_of(directories, submissions)
     if json_path and len(copies) > 1:
-        raise KitError(f"--json writes one copy's results (Gradescope grades one at a time); {len(copies)} copies "
-                       "given: use --csv")
+        raise KitError(
+            f"--json writes one copy's results (Gradescope grades one at a time); {len(copies)} copies given: use --csv"
+        )
     check_output("--json", json_path)
     check_output("--csv", csv_path)
-    teacher, files = (load_manifest(manifest) if manifest else
-                      (Assignment(check_names(functions), core=check_core(check_names(functions), core))
-                       if functions else None, None))
+    teacher, files = (
+        load_manifest(manifest)
+        if manifest
+        else (Assignment(check_names(functions), core=check_core(check_names(functions), core)) if functions else None, None)
+    )
     if files is not None:
         project_changed(teacher, files)
     if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
-        graded = [(copies[0][0], grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files,
-                                            verbose), "")]
+        graded = [
+            (copies[0][0], grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files, verbose), "")
+        ]
         print(graded[0][1].log, flush=True)
     else:
         print(f"grading {len(copies)} copies, {min(jobs, len(copies))} at a time", flush=True)
@@ -920,8 +1120,13 @@ def cmd_grade(directories: list[str], training: bool, test_seconds: float = TEST
                 name = futures[future]
                 done[name] = future.result()
                 result, error = done[name]
-                verdict = f"error: {error}" if result is None else (
-                    f"{result.score:g}/{result.max_score:g}, " + ("all passed" if result.all_passed else "not all passed"))
+                verdict = (
+                    f"error: {error}"
+                    if result is None
+                    else (
+                        f"{result.score:g}/{result.max_score:g}, " + ("all passed" if result.all_passed else "not all passed")
+                    )
+                )
                 print(f"== {name}: {verdict}" + (f"\n{result.log}" if result else ""), flush=True)
         graded = [(name, *done[name]) for name, _ in copies]
         passed = sum(result is not None and result.all_passed for _, result, _ in graded)
@@ -945,48 +1150,87 @@ def main() -> None:
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True, parser_class=OneLineParser)
     listing = sub.add_parser("list", help="the functions that can be set as exercises")
-    listing.add_argument("--tests", action="store_true",
-                         help="for each function, the tests that grade it and what each checks (its docstring, else "
-                              "its first assertion; never the reference body)")
+    listing.add_argument(
+        "--tests",
+        action="store_true",
+        help="for each function, the tests that grade it and what each checks (its docstring, else "
+        "its first assertion; never the reference body)",
+    )
     make = sub.add_parser("make", help="write a student copy with the chosen functions blanked")
     make.add_argument("--functions", nargs="+", required=True, help="names from `list`")
     make.add_argument("--out", required=True, help="a new folder for the student copy")
-    make.add_argument("--points", nargs="+", default=None, metavar="NAME=POINTS",
-                      help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given")
-    make.add_argument("--core", action="store_true",
-                      help="set only the paper's part of a function that goes beyond it (share_within_class_: the "
-                           "soft update; its noise, aligned critic columns and optimizer state are given in the copy, "
-                           "and their tests not graded)")
-    make.add_argument("--manifest", default=None, metavar="PATH",
-                      help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
-                           "the functions, the points and the sha256 of every file make wrote")
+    make.add_argument(
+        "--points",
+        nargs="+",
+        default=None,
+        metavar="NAME=POINTS",
+        help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given",
+    )
+    make.add_argument(
+        "--core",
+        action="store_true",
+        help="set only the paper's part of a function that goes beyond it (share_within_class_: the "
+        "soft update; its noise, aligned critic columns and optimizer state are given in the copy, "
+        "and their tests not graded)",
+    )
+    make.add_argument(
+        "--manifest",
+        default=None,
+        metavar="PATH",
+        help="where to write the teacher manifest (default DIR.teacher.json, next to DIR); it holds "
+        "the functions, the points and the sha256 of every file make wrote",
+    )
     grade = sub.add_parser("grade", help="grade a student copy, or a class's")
     grade.add_argument("directories", nargs="*", metavar="DIR", help="the copies to grade (several: a class)")
-    grade.add_argument("--submissions", default=None, metavar="FOLDER",
-                       help="grade each subfolder of FOLDER, one submission each (instead of DIR ...)")
+    grade.add_argument(
+        "--submissions",
+        default=None,
+        metavar="FOLDER",
+        help="grade each subfolder of FOLDER, one submission each (instead of DIR ...)",
+    )
     grade.add_argument("--jobs", type=int, default=1, metavar="N", help="grade N copies at a time (default 1)")
-    grade.add_argument("--csv", default=None, metavar="PATH",
-                       help="write one row per copy: submission, total, max_score, each function's score, learning, "
-                            "passed, note")
+    grade.add_argument(
+        "--csv",
+        default=None,
+        metavar="PATH",
+        help="write one row per copy: submission, total, max_score, each function's score, learning, passed, note",
+    )
     grade.add_argument("--skip-training", action="store_true", help="only the functions' tests, not the training run")
     grade.add_argument("--verbose", action="store_true", help="print each failing test's whole pytest output")
-    grade.add_argument("--manifest", default=None, metavar="PATH",
-                       help="the teacher manifest make wrote (DIR.teacher.json): the functions, their points, --core")
-    grade.add_argument("--functions", nargs="+", default=None,
-                       help="the functions to grade, 1 point each (without --manifest); without either, the copy's "
-                            "assignment.json")
-    grade.add_argument("--core", action="store_true",
-                       help="with --functions: the copies were made with make --core")
-    grade.add_argument("--json", default=None, metavar="PATH",
-                       help="write one copy's results in Gradescope's format (results.json): the score, and per "
-                            "function and the learning line its score, max_score and output; a function scores its "
-                            "points times the share of its tests passed")
-    grade.add_argument("--test-seconds", type=float, default=TEST_SECONDS,
-                       help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; "
-                            "ASSIGN_TEST_SECONDS sets the default)")
-    grade.add_argument("--training-seconds", type=float, default=LEARNING_SECONDS,
-                       help=f"time limit of each training run (default {LEARNING_SECONDS:.0f}); the training runs are "
-                            "skipped when a function fails its tests")
+    grade.add_argument(
+        "--manifest",
+        default=None,
+        metavar="PATH",
+        help="the teacher manifest make wrote (DIR.teacher.json): the functions, their points, --core",
+    )
+    grade.add_argument(
+        "--functions",
+        nargs="+",
+        default=None,
+        help="the functions to grade, 1 point each (without --manifest); without either, the copy's assignment.json",
+    )
+    grade.add_argument("--core", action="store_true", help="with --functions: the copies were made with make --core")
+    grade.add_argument(
+        "--json",
+        default=None,
+        metavar="PATH",
+        help="write one copy's results in Gradescope's format (results.json): the score, and per "
+        "function and the learning line its score, max_score and output; a function scores its "
+        "points times the share of its tests passed",
+    )
+    grade.add_argument(
+        "--test-seconds",
+        type=float,
+        default=TEST_SECONDS,
+        help=f"time limit of each test, in its own process (default {TEST_SECONDS:.0f}; ASSIGN_TEST_SECONDS sets the default)",
+    )
+    grade.add_argument(
+        "--training-seconds",
+        type=float,
+        default=LEARNING_SECONDS,
+        help=f"time limit of each training run (default {LEARNING_SECONDS:.0f}); the training runs are "
+        "skipped when a function fails its tests",
+    )
     args = parser.parse_args()
     try:
         if args.action == "list":
@@ -997,9 +1241,22 @@ def main() -> None:
             for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
-            sys.exit(cmd_grade(args.directories, not args.skip_training, args.test_seconds, args.training_seconds,
-                               args.functions, args.manifest, args.json, args.verbose, args.submissions, args.jobs,
-                               args.csv, args.core))
+            sys.exit(
+                cmd_grade(
+                    args.directories,
+                    not args.skip_training,
+                    args.test_seconds,
+                    args.training_seconds,
+                    args.functions,
+                    args.manifest,
+                    args.json,
+                    args.verbose,
+                    args.submissions,
+                    args.jobs,
+                    args.csv,
+                    args.core,
+                )
+            )
     except KitError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

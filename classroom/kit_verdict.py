@@ -37,7 +37,8 @@ def pytest_runtest_logreport(report: Any) -> None:
 
 def pytest_sessionfinish(session: Any, exitstatus: int) -> None:
     reports = _verdict["reports"]
-    passed = (any(when == "call" and outcome == "passed" for _, when, outcome in reports)
-              and all(outcome == "passed" for _, _, outcome in reports))
+    passed = any(when == "call" and outcome == "passed" for _, when, outcome in reports) and all(
+        outcome == "passed" for _, _, outcome in reports
+    )
     with open(_verdict["path"], "w") as f:
         json.dump({"nonce": _verdict["nonce"], "passed": passed, "exitstatus": int(exitstatus), "reports": reports}, f)

@@ -24,6 +24,8 @@ def pytest_make_collect_report(collector: pytest.Collector):
                 wrong.append(f"{item.nodeid} ({' and '.join(kinds) if kinds else 'neither'})")
     if wrong:
         report.outcome = "failed"
-        report.longrepr = ("each test needs exactly one of the marks unit and slow (pytestmark = pytest.mark.unit in "
-                           "its module, or @pytest.mark.slow on the test); these have not:\n  " + "\n  ".join(wrong))
+        report.longrepr = (
+            "each test needs exactly one of the marks unit and slow (pytestmark = pytest.mark.unit in "
+            "its module, or @pytest.mark.slow on the test); these have not:\n  " + "\n  ".join(wrong)
+        )
         report.result = []

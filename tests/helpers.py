@@ -14,8 +14,22 @@ from types import SimpleNamespace
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ["maddpg.py", "maddpg_ps.py"]
 # A budget that passes --learning-starts and reaches every policy-evolution, logging and saving path.
-SHORT = ["--total-episodes", "24", "--learning-starts", "200", "--batch-size", "64", "--train-every", "50",
-         "--print-every", "8", "--log-every", "100", "--eval-episodes", "2"]
+SHORT = [
+    "--total-episodes",
+    "24",
+    "--learning-starts",
+    "200",
+    "--batch-size",
+    "64",
+    "--train-every",
+    "50",
+    "--print-every",
+    "8",
+    "--log-every",
+    "100",
+    "--eval-episodes",
+    "2",
+]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 

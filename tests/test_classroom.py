@@ -27,8 +27,14 @@ def kit(*args, timeout=900, env=None):
 
 
 def pytest_in(directory, nodes):
-    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *nodes], cwd=directory,
-                          capture_output=True, text=True, timeout=600, env=ENV)
+    return subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *nodes],
+        cwd=directory,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=ENV,
+    )
 
 
 def put_function(directory, script, name, body):
@@ -69,7 +75,9 @@ def test_blank_fails_every_one_of_its_tests(exercise, tmp_path):
 
 def test_solved_copy_scores_full_marks(tmp_path):
     out = tmp_path / "student"
-    assert kit("make", "--functions", "shares_due", "--out", str(out), "--points", "shares_due=3", "learning=2").returncode == 0
+    assert (
+        kit("make", "--functions", "shares_due", "--out", str(out), "--points", "shares_due=3", "learning=2").returncode == 0
+    )
     shutil.copy(os.path.join(ROOT, "maddpg_ps.py"), out / "maddpg_ps.py")  # the student writes the reference
     result = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--json", str(tmp_path / "r.json"))
     assert result.returncode == 0, result.stdout + result.stderr
@@ -85,13 +93,20 @@ def test_wrong_solution_fails_that_function_only_and_a_hang_is_a_failed_line(tmp
     assert kit("make", "--functions", "critic_target", "soft_update_", "actor_loss", "--out", str(out)).returncode == 0
     for script in ("maddpg.py", "maddpg_ps.py"):
         put_function(out, script, "critic_target", "    return rewards + (1.0 - terminated) * next_q  # forgot gamma\n")
-        put_function(out, script, "soft_update_",
-                     "    for t, s in zip(target.parameters(), source.parameters()):\n        t.lerp_(s, tau)\n")
+        put_function(
+            out,
+            script,
+            "soft_update_",
+            "    for t, s in zip(target.parameters(), source.parameters()):\n        t.lerp_(s, tau)\n",
+        )
         put_function(out, script, "actor_loss", "    while True:\n        pass\n")
     result = kit("grade", str(out), "--skip-training", env={**ENV, "ASSIGN_TEST_SECONDS": "20"})
     assert result.returncode == 1, result.stdout + result.stderr
-    verdicts = {line.split()[0]: line.split()[-1] for line in result.stdout.splitlines()
-                if line.split() and line.split()[0] in ("critic_target", "soft_update_", "actor_loss")}
+    verdicts = {
+        line.split()[0]: line.split()[-1]
+        for line in result.stdout.splitlines()
+        if line.split() and line.split()[0] in ("critic_target", "soft_update_", "actor_loss")
+    }
     assert verdicts == {"critic_target": "FAIL", "soft_update_": "pass", "actor_loss": "FAIL"}
     assert "timed out after 20 s" in result.stdout
 
@@ -145,8 +160,9 @@ def test_a_copy_that_does_not_parse_is_one_line_for_list_and_grade(tmp_path):
     with open(out / "maddpg.py", "a") as f:
         f.write("\ndef broken(:\n")
     for args in (["list"], ["grade", ".", "--skip-training"]):
-        result = subprocess.run([sys.executable, "classroom/assign.py", *args], cwd=out, capture_output=True, text=True,
-                                env=ENV, timeout=600)
+        result = subprocess.run(
+            [sys.executable, "classroom/assign.py", *args], cwd=out, capture_output=True, text=True, env=ENV, timeout=600
+        )
         assert "Traceback" not in result.stderr, result.stderr
         if args == ["list"]:
             assert result.returncode == 2 and "maddpg.py does not parse: line" in result.stderr
@@ -182,13 +198,17 @@ def test_grading_checks_that_only_the_exercise_bodies_changed(tmp_path):
     reference = assign.functions_of(os.path.join(ROOT, "maddpg.py"))["critic_target"]
     with open(os.path.join(ROOT, "maddpg.py")) as f:
         lines = f.read().splitlines(keepends=True)
-    body = "".join(lines[reference.body[1].lineno - 1:reference.end_lineno])  # after the docstring
+    body = "".join(lines[reference.body[1].lineno - 1 : reference.end_lineno])  # after the docstring
     for script in ("maddpg.py", "maddpg_ps.py"):
         put_function(out, script, "critic_target", body)
     with open(out / "maddpg.py") as f:
         source = f.read()
-    assert assign.change_outside_exercises(source, open(os.path.join(ROOT, "maddpg.py")).read(),
-                                           [assign.BY_NAME["critic_target"]]) is None
+    assert (
+        assign.change_outside_exercises(
+            source, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]]
+        )
+        is None
+    )
     hooked = source.replace("import numpy as np\n", "import numpy as np\nif 'pytest' in sys.modules:\n    os._exit(0)\n", 1)
     with open(out / "maddpg.py", "w") as f:
         f.write(hooked)
@@ -199,7 +219,8 @@ def test_grading_checks_that_only_the_exercise_bodies_changed(tmp_path):
     assert "maddpg_ps.py: only the exercises changed" in result.stdout and "1/1" in result.stdout
     patched = source.replace("def soft_update_(", "def soft_update_(*_a, **_k):\n    pass\n\n\ndef _unused(", 1)
     assert "changed outside the exercise bodies" in assign.change_outside_exercises(
-        patched, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]])
+        patched, open(os.path.join(ROOT, "maddpg.py")).read(), [assign.BY_NAME["critic_target"]]
+    )
 
 
 def test_a_bad_argument_is_one_line_and_a_closed_pipe_is_no_traceback():
@@ -208,8 +229,15 @@ def test_a_bad_argument_is_one_line_and_a_closed_pipe_is_no_traceback():
         assert result.returncode == 2 and result.stdout == ""
         assert len(result.stderr.strip().splitlines()) == 1 and result.stderr.startswith("error: "), result.stderr
     # `list | head -1`: the reader closes the pipe after one line
-    listing = subprocess.run(" ".join([*map(shlex.quote, ASSIGN), "list", "|", "head", "-1"]), shell=True,
-                             capture_output=True, text=True, timeout=120, env=ENV, cwd=ROOT)
+    listing = subprocess.run(
+        " ".join([*map(shlex.quote, ASSIGN), "list", "|", "head", "-1"]),
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        cwd=ROOT,
+    )
     assert listing.stdout.count("\n") == 1 and "Traceback" not in listing.stderr, listing.stderr
 
 
@@ -261,9 +289,14 @@ def test_answers_hard_coded_to_the_hand_cases_fail(tmp_path):
     assert kit("make", "--functions", "critic_target", "soft_update_", "--out", str(out)).returncode == 0
     for script in ("maddpg.py", "maddpg_ps.py"):
         put_function(out, script, "critic_target", "    return rewards + 0.9 * (1.0 - terminated) * next_q\n")
-        put_function(out, script, "soft_update_", "    with torch.no_grad():\n"
-                     "        for t, s in zip(target.parameters(), source.parameters()):\n"
-                     "            t.mul_(0.99).add_(0.01 * s)\n")
+        put_function(
+            out,
+            script,
+            "soft_update_",
+            "    with torch.no_grad():\n"
+            "        for t, s in zip(target.parameters(), source.parameters()):\n"
+            "            t.mul_(0.99).add_(0.01 * s)\n",
+        )
     result = kit("grade", str(out), "--functions", "critic_target", "soft_update_", "--skip-training")
     rows = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.split()}
     assert rows["critic_target"][1:] == ["1/2", "FAIL"] and rows["soft_update_"][1:] == ["1/2", "FAIL"], result.stdout
@@ -275,8 +308,18 @@ def test_points_come_from_the_teachers_manifest_into_gradescope_json(tmp_path):
     assignment.json); grade --manifest --json scores each function its points times the share of
     its tests passed, whatever the copy's assignment.json says."""
     out = tmp_path / "student"
-    made = kit("make", "--functions", "critic_target", "soft_update_", "--out", str(out),
-               "--points", "critic_target=3", "soft_update_=2", "learning=2")
+    made = kit(
+        "make",
+        "--functions",
+        "critic_target",
+        "soft_update_",
+        "--out",
+        str(out),
+        "--points",
+        "critic_target=3",
+        "soft_update_=2",
+        "learning=2",
+    )
     assert made.returncode == 0, made.stderr
     manifest_path = tmp_path / "student.teacher.json"  # the default: next to the copy, outside it
     manifest = json.loads(manifest_path.read_text())
@@ -301,12 +344,17 @@ def test_points_come_from_the_teachers_manifest_into_gradescope_json(tmp_path):
     reference = assign.functions_of(os.path.join(ROOT, "maddpg.py"))["critic_target"]
     with open(os.path.join(ROOT, "maddpg.py")) as f:
         lines = f.read().splitlines(keepends=True)
-    body = "".join(lines[reference.body[1].lineno - 1:reference.end_lineno])
+    body = "".join(lines[reference.body[1].lineno - 1 : reference.end_lineno])
     for script in ("maddpg.py", "maddpg_ps.py"):
         put_function(out, script, "critic_target", body)  # solved
-        put_function(out, script, "soft_update_", "    with torch.no_grad():\n"  # tau fixed: half its tests
-                     "        for t, s in zip(target.parameters(), source.parameters()):\n"
-                     "            t.mul_(0.99).add_(0.01 * s)\n")
+        put_function(
+            out,
+            script,
+            "soft_update_",
+            "    with torch.no_grad():\n"  # tau fixed: half its tests
+            "        for t, s in zip(target.parameters(), source.parameters()):\n"
+            "            t.mul_(0.99).add_(0.01 * s)\n",
+        )
     graded = kit("grade", str(out), "--manifest", str(manifest_path), "--skip-training", "--json", str(tmp_path / "r.json"))
     results = json.loads((tmp_path / "r.json").read_text())
     by_name = {test["name"]: test for test in results["tests"]}
@@ -314,13 +362,16 @@ def test_points_come_from_the_teachers_manifest_into_gradescope_json(tmp_path):
     assert results["score"] == 4 and "score 4/5" in graded.stdout
 
 
-@pytest.mark.parametrize("points, message", [
-    (["foo=3"], "--points foo=3: foo is not among --functions"),
-    (["critic_target=x"], "--points critic_target=x: the points must be a number >= 0"),
-    (["soft_update_=1"], "--points soft_update_=1: soft_update_ is not among --functions"),
-    (["critic_target"], "--points critic_target: write NAME=POINTS"),
-    (["critic_target=1", "critic_target=2"], "--points names critic_target twice"),
-])
+@pytest.mark.parametrize(
+    "points, message",
+    [
+        (["foo=3"], "--points foo=3: foo is not among --functions"),
+        (["critic_target=x"], "--points critic_target=x: the points must be a number >= 0"),
+        (["soft_update_=1"], "--points soft_update_=1: soft_update_ is not among --functions"),
+        (["critic_target"], "--points critic_target: write NAME=POINTS"),
+        (["critic_target=1", "critic_target=2"], "--points names critic_target twice"),
+    ],
+)
 def test_bad_points_are_one_line_and_write_nothing(points, message, tmp_path):
     out = tmp_path / "student"
     result = kit("make", "--functions", "critic_target", "--out", str(out), "--points", *points)
@@ -336,8 +387,13 @@ def test_bad_manifests_are_one_line(tmp_path):
     assert result.returncode == 2 and "student.teacher.json exists" in result.stderr and not out.exists()
     result = kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(out / "inside.json"))
     assert result.returncode == 2 and "inside the copy" in result.stderr and not out.exists()
-    assert kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
-    for manifest, message in ((tmp_path / "nothing.json", "cannot read"), (tmp_path / "student.teacher.json", "is not a teacher manifest")):
+    assert (
+        kit("make", "--functions", "critic_target", "--out", str(out), "--manifest", str(tmp_path / "m.json")).returncode == 0
+    )
+    for manifest, message in (
+        (tmp_path / "nothing.json", "cannot read"),
+        (tmp_path / "student.teacher.json", "is not a teacher manifest"),
+    ):
         result = kit("grade", str(out), "--manifest", str(manifest), "--skip-training", "--json", str(tmp_path / "r.json"))
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
@@ -361,23 +417,46 @@ def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
     (submitted / "notes.txt").write_text("not a submission")
     (submitted / "eve").mkdir()  # a folder that is not a copy: its row says so
     scores = tmp_path / "scores.csv"
-    result = kit("grade", "--submissions", str(submitted), "--manifest", manifest, "--jobs", "2", "--skip-training",
-                 "--csv", str(scores))
+    result = kit(
+        "grade",
+        "--submissions",
+        str(submitted),
+        "--manifest",
+        manifest,
+        "--jobs",
+        "2",
+        "--skip-training",
+        "--csv",
+        str(scores),
+    )
     assert result.returncode == 1, result.stdout + result.stderr
     rows = list(csv.DictReader(scores.open()))
     assert [row["submission"] for row in rows] == ["alice", "bob", "dave", "eve"]
     assert list(rows[0])[:4] == ["submission", "total", "max_score", "critic_loss"] and "learning" in rows[0]
     assert [(row["total"], row["critic_loss"], row["passed"]) for row in rows] == [
-        ("2", "2", "yes"), ("0", "0", "no"), ("2", "2", "yes"), ("0", "", "no")]
+        ("2", "2", "yes"),
+        ("0", "0", "no"),
+        ("2", "2", "yes"),
+        ("0", "", "no"),
+    ]
     assert "not a student copy" in rows[3]["note"] and "== eve: error:" in result.stdout
     assert rows[0]["learning"] == ""  # --skip-training
 
-    both = kit("grade", str(submitted / "alice"), str(submitted / "dave"), "--manifest", manifest, "--jobs", "2",
-               "--skip-training")
+    both = kit(
+        "grade", str(submitted / "alice"), str(submitted / "dave"), "--manifest", manifest, "--jobs", "2", "--skip-training"
+    )
     assert both.returncode == 0, both.stdout + both.stderr
 
-    result = kit("grade", str(submitted / "alice"), str(tmp_path / "nothing"), "--manifest", manifest,
-                 "--skip-training", "--csv", str(scores))
+    result = kit(
+        "grade",
+        str(submitted / "alice"),
+        str(tmp_path / "nothing"),
+        "--manifest",
+        manifest,
+        "--skip-training",
+        "--csv",
+        str(scores),
+    )
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stdout + result.stderr
     rows = {row["submission"]: row for row in csv.DictReader(scores.open())}
     assert rows[str(submitted / "alice")]["total"] == "2" and rows[str(submitted / "alice")]["passed"] == "yes"
@@ -385,12 +464,15 @@ def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
 
 
 def test_class_grading_bad_input_is_one_line(tmp_path):
-    for args, message in (([], "give the copies to grade"), (["--submissions", str(tmp_path / "none")], "does not exist"),
-                          (["--submissions", str(tmp_path)], "has no subfolders"),
-                          ([str(tmp_path), "--submissions", str(tmp_path)], "not both"),
-                          ([str(tmp_path), str(tmp_path / "other"), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
-                          ([str(tmp_path), "--jobs", "0"], "--jobs must be >= 1"),
-                          ([str(tmp_path), "--csv", str(tmp_path)], "--csv")):
+    for args, message in (
+        ([], "give the copies to grade"),
+        (["--submissions", str(tmp_path / "none")], "does not exist"),
+        (["--submissions", str(tmp_path)], "has no subfolders"),
+        ([str(tmp_path), "--submissions", str(tmp_path)], "not both"),
+        ([str(tmp_path), str(tmp_path / "other"), "--json", str(tmp_path / "r.json")], "--json writes one copy's"),
+        ([str(tmp_path), "--jobs", "0"], "--jobs must be >= 1"),
+        ([str(tmp_path), "--csv", str(tmp_path)], "--csv"),
+    ):
         result = kit("grade", *args, "--skip-training")
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], (args, result.stderr)
@@ -403,8 +485,11 @@ def reference_body_lines(name):
         with open(os.path.join(ROOT, script)) as f:
             source = f.read().splitlines()
         node = assign.functions_of(os.path.join(ROOT, script))[name]
-        lines += [line.strip() for line in source[node.body[1].lineno - 1:node.end_lineno]
-                  if len(line.strip()) >= 12 and not line.strip().startswith("#")]
+        lines += [
+            line.strip()
+            for line in source[node.body[1].lineno - 1 : node.end_lineno]
+            if len(line.strip()) >= 12 and not line.strip().startswith("#")
+        ]
     return lines
 
 
@@ -427,11 +512,13 @@ def test_list_tests_shows_what_each_test_checks_without_the_answers():
 
 
 SHARE = "share_within_class_"
-PAPERS_SHARE = ("    for kind in share_nets:\n"
-                "        for k in indices:\n"
-                "            if k != source:\n"
-                "                for received, sent in zip(networks[kind][k].parameters(), networks[kind][source].parameters()):\n"
-                "                    received.lerp_(sent, alpha)\n")
+PAPERS_SHARE = (
+    "    for kind in share_nets:\n"
+    "        for k in indices:\n"
+    "            if k != source:\n"
+    "                for received, sent in zip(networks[kind][k].parameters(), networks[kind][source].parameters()):\n"
+    "                    received.lerp_(sent, alpha)\n"
+)
 
 
 def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
@@ -441,8 +528,10 @@ def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
     exercise = assign.BY_NAME[SHARE]
     extras = [node for node in exercise.tests if node not in exercise.core]
     assert len(exercise.core) == 6 and [node.split("::")[1] for node in extras] == [
-        "test_share_noise_is_added_to_what_each_agent_receives", "test_aligned_critic_columns_swap_the_two_agents_slots",
-        "test_shared_optimizer_state_moves_like_the_parameters"]
+        "test_share_noise_is_added_to_what_each_agent_receives",
+        "test_aligned_critic_columns_swap_the_two_agents_slots",
+        "test_shared_optimizer_state_moves_like_the_parameters",
+    ]
     out = tmp_path / "student"
     made = kit("make", "--functions", SHARE, "--core", "--out", str(out), "--points", f"{SHARE}=4")
     assert made.returncode == 0, made.stderr
@@ -456,8 +545,15 @@ def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
     put_function(out, "maddpg_ps.py", SHARE, exercise.given + PAPERS_SHARE)  # the given lines kept, the paper's update
     given_parts = pytest_in(out, extras)  # the copy runs the parts beyond the paper through the student's update
     assert given_parts.returncode == 0, given_parts.stdout[-2000:]
-    graded = kit("grade", str(out), "--manifest", str(tmp_path / "student.teacher.json"), "--skip-training",
-                 "--json", str(tmp_path / "r.json"))
+    graded = kit(
+        "grade",
+        str(out),
+        "--manifest",
+        str(tmp_path / "student.teacher.json"),
+        "--skip-training",
+        "--json",
+        str(tmp_path / "r.json"),
+    )
     assert graded.returncode == 0, graded.stdout + graded.stderr
     row = next(line for line in graded.stdout.splitlines() if line.startswith(SHARE + " "))
     assert row.split()[1:] == ["6/6", "pass"] and not any(node.split("::")[1] in graded.stdout for node in extras)
@@ -472,7 +568,9 @@ def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
         reference = f.read()
     assert assign.change_outside_exercises(solved, reference, [exercise], core=True) is None
     dropped = assign.blank_function(solved, SHARE, PAPERS_SHARE)
-    assert "the given first lines of share_within_class_" in assign.change_outside_exercises(dropped, reference, [exercise], core=True)
+    assert "the given first lines of share_within_class_" in assign.change_outside_exercises(
+        dropped, reference, [exercise], core=True
+    )
     listing = kit("list", "--tests").stdout.splitlines()
     assert all(any(line.strip().startswith(node) and "beyond the paper" in line for line in listing) for node in extras)
 

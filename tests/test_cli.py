@@ -12,25 +12,46 @@ import torch
 from helpers import ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 
 pytestmark = pytest.mark.slow
-SUMMARY_KEYS = {"args", "episodes", "env_steps", "wall_seconds", "seconds_per_1000_episodes",
-                "policy_evolution_seconds", "final_return_per_agent", "final_return_per_class", "status"}
+SUMMARY_KEYS = {
+    "args",
+    "episodes",
+    "env_steps",
+    "wall_seconds",
+    "seconds_per_1000_episodes",
+    "policy_evolution_seconds",
+    "final_return_per_agent",
+    "final_return_per_class",
+    "status",
+}
 
 
 @pytest.fixture(scope="module", params=SCRIPTS)
 def trained(request, tmp_path_factory):
     """One short simple_spread run per script, with --save-model and --capture-video."""
     out = tmp_path_factory.mktemp(request.param.replace(".py", ""))
-    result = run(request.param, "--env", "simple_spread", *SHORT, "--save-model", "--capture-video",
-                 "--checkpoint-every", "8", output_dir=out)
+    result = run(
+        request.param,
+        "--env",
+        "simple_spread",
+        *SHORT,
+        "--save-model",
+        "--capture-video",
+        "--checkpoint-every",
+        "8",
+        output_dir=out,
+    )
     assert result.returncode == 0, result.stderr
     return request.param, only_run_dir(out), result
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
-@pytest.mark.parametrize("env_args, classes", [
-    (["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"], {"adversary": 3, "agent": 1}),
-    (["--env", "simple_world_comm"], {"leadadversary": 1, "adversary": 3, "agent": 2}),
-])
+@pytest.mark.parametrize(
+    "env_args, classes",
+    [
+        (["--env", "simple_tag", "--n-adversaries", "3", "--n-good", "1"], {"adversary": 3, "agent": 1}),
+        (["--env", "simple_world_comm"], {"leadadversary": 1, "adversary": 3, "agent": 2}),
+    ],
+)
 def test_scenarios_train_and_save(script, env_args, classes, tmp_path):
     result = run(script, *env_args, *SHORT, "--save-model", output_dir=tmp_path)
     assert result.returncode == 0, result.stderr
@@ -60,8 +81,14 @@ def test_simple_spread_run_writes_everything_a_user_looks_at(trained):
     assert len(lines) == 3 and "episode 8/24" in lines[0]
     assert "return/agent: agent" in lines[0] and "s/1000 ep" in lines[0] and "left" in lines[0]
     tags = scalar_tags(run_dir)
-    for tag in ["charts/episodic_return", "charts/episodic_return/agent_0", "charts/episodic_return_class/agent",
-                "losses/qf_loss/agent_0", "losses/actor_loss/agent_2", "charts/SPS"]:
+    for tag in [
+        "charts/episodic_return",
+        "charts/episodic_return/agent_0",
+        "charts/episodic_return_class/agent",
+        "losses/qf_loss/agent_0",
+        "losses/actor_loss/agent_2",
+        "charts/SPS",
+    ]:
         assert tag in tags
     assert os.path.getsize(os.path.join(run_dir, "videos", "episode_24.gif")) > 1000
     ev = summary["evaluation"]
@@ -126,8 +153,11 @@ BAD_INPUT = [
     (["--evaluate", "x.pt", "--save-model"], "--save-model does not apply to --evaluate"),
     (["--evaluate", "x.pt", "--learning-rate", "5"], "--learning-rate does not apply to --evaluate"),
     (["--evaluate", "x.pt", "--gamma", "0.1"], "--gamma does not apply to --evaluate"),
-    (["--env", "simple_tag", "--reward", "team"], "--reward team applies to the scenarios the original code made "
-                                                   "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag"),
+    (
+        ["--env", "simple_tag", "--reward", "team"],
+        "--reward team applies to the scenarios the original code made "
+        "collaborative (simple_spread, simple_reference, simple_speaker_listener), not simple_tag",
+    ),
     (["--resume", os.path.join(ROOT, "tests")], "is a directory, not a checkpoint"),
     # --exp-name names one folder inside --output-dir (a budget of one episode, should it not)
     (["--exp-name", "../../../x", "--total-episodes", "1"], "--exp-name must not contain a path separator, got '../../../x'"),
@@ -158,10 +188,13 @@ def test_bad_input_is_one_line_and_leaves_nothing(script, args, message, tmp_pat
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
-@pytest.mark.parametrize("output_dir, message", [
-    ("", "--output-dir must name a folder (default: runs)"),
-    ("runs-\udcff", "--output-dir is not valid UTF-8 ('runs-\\udcff'), which TensorBoard's writer needs"),  # byte 0xff
-])
+@pytest.mark.parametrize(
+    "output_dir, message",
+    [
+        ("", "--output-dir must name a folder (default: runs)"),
+        ("runs-\udcff", "--output-dir is not valid UTF-8 ('runs-\\udcff'), which TensorBoard's writer needs"),  # byte 0xff
+    ],
+)
 def test_bad_output_dir_is_one_line_and_leaves_nothing(script, output_dir, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # '' would be the current folder
     assert_one_line_error(run_in_process(script, *SHORT, "--output-dir", output_dir), message)
@@ -186,12 +219,20 @@ def test_bad_checkpoints(trained, tmp_path):
     assert_one_line_error(run_in_process(script, "--evaluate", str(text)), "is not a readable checkpoint")
     tensor = tmp_path / "tensor.pt"
     torch.save(torch.zeros(3), tensor)
-    assert_one_line_error(run_in_process(script, "--evaluate", str(tensor)), "is not a checkpoint of maddpg.py or maddpg_ps.py")
-    assert_one_line_error(run_in_process(script, "--evaluate", checkpoint, "--n-agents", "4"),
-                          "is for simple_spread with max_cycles 25 and agents agent_0 (obs 18)")
-    assert_one_line_error(run_in_process(script, "--evaluate", checkpoint, "--env", "simple_tag"), "not the requested simple_tag")
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, "--gamma", "0.9"),
-                          "--gamma 0.9 differs from the checkpoint's 0.95; a resumed run keeps its configuration")
+    assert_one_line_error(
+        run_in_process(script, "--evaluate", str(tensor)), "is not a checkpoint of maddpg.py or maddpg_ps.py"
+    )
+    assert_one_line_error(
+        run_in_process(script, "--evaluate", checkpoint, "--n-agents", "4"),
+        "is for simple_spread with max_cycles 25 and agents agent_0 (obs 18)",
+    )
+    assert_one_line_error(
+        run_in_process(script, "--evaluate", checkpoint, "--env", "simple_tag"), "not the requested simple_tag"
+    )
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, "--gamma", "0.9"),
+        "--gamma 0.9 differs from the checkpoint's 0.95; a resumed run keeps its configuration",
+    )
     assert_one_line_error(run_in_process(script, "--resume", checkpoint), "has already run 24 episodes")
     other = "maddpg_ps.py" if script == "maddpg.py" else "maddpg.py"
     assert_one_line_error(run_in_process(other, "--resume", checkpoint, "--total-episodes", "30"), f"resume it with {script}")
@@ -199,8 +240,9 @@ def test_bad_checkpoints(trained, tmp_path):
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_team_reward_and_agent_id_reach_the_networks(script, tmp_path):
-    result = run(script, *SHORT, "--total-episodes", "12", "--reward", "team", "--agent-id", "--save-model",
-                 output_dir=tmp_path)
+    result = run(
+        script, *SHORT, "--total-episodes", "12", "--reward", "team", "--agent-id", "--save-model", output_dir=tmp_path
+    )
     assert result.returncode == 0, result.stderr
     run_dir = only_run_dir(tmp_path)
     summary = summary_of(run_dir)
@@ -210,16 +252,27 @@ def test_team_reward_and_agent_id_reach_the_networks(script, tmp_path):
     # 18 observations of simple_spread N=3, plus the one-hot of 3; the critic sees all of them
     assert checkpoint["actor"][0]["net.0.weight"].shape[1] == 18 + 3
     assert checkpoint["critic"][0]["net.0.weight"].shape[1] == 3 * 21 + 3 * 5
-    evaluation = run(script, "--env", "simple_spread", "--reward", "team", "--agent-id",
-                     "--evaluate", os.path.join(run_dir, "checkpoint.pt"), "--eval-episodes", "2")
+    evaluation = run(
+        script,
+        "--env",
+        "simple_spread",
+        "--reward",
+        "team",
+        "--agent-id",
+        "--evaluate",
+        os.path.join(run_dir, "checkpoint.pt"),
+        "--eval-episodes",
+        "2",
+    )
     assert evaluation.returncode == 0, evaluation.stderr
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_fast_env_backend_trains_exactly_like_pettingzoo(script, tmp_path):
     for backend in ("fast", "pettingzoo"):
-        result = run(script, *SHORT, "--total-episodes", "12", "--save-model", "--env-backend", backend,
-                     output_dir=tmp_path / backend)
+        result = run(
+            script, *SHORT, "--total-episodes", "12", "--save-model", "--env-backend", backend, output_dir=tmp_path / backend
+        )
         assert result.returncode == 0, result.stderr
     fast, slow = (only_run_dir(tmp_path / backend) for backend in ("fast", "pettingzoo"))
     assert summary_of(fast)["final_return_per_agent"] == summary_of(slow)["final_return_per_agent"]
@@ -234,9 +287,25 @@ def test_fast_env_backend_trains_exactly_like_pettingzoo(script, tmp_path):
 def small_checkpoint(request, tmp_path_factory):
     """A four-episode run with a non-default learning rate, batch size and checkpoint interval."""
     out = tmp_path_factory.mktemp("small_" + request.param.replace(".py", ""))
-    result = run_in_process(request.param, "--total-episodes", "4", "--learning-starts", "50", "--batch-size", "16",
-                            "--train-every", "25", "--learning-rate", "0.005", "--checkpoint-every", "2",
-                            "--save-model", "--eval-episodes", "1", output_dir=out)
+    result = run_in_process(
+        request.param,
+        "--total-episodes",
+        "4",
+        "--learning-starts",
+        "50",
+        "--batch-size",
+        "16",
+        "--train-every",
+        "25",
+        "--learning-rate",
+        "0.005",
+        "--checkpoint-every",
+        "2",
+        "--save-model",
+        "--eval-episodes",
+        "1",
+        output_dir=out,
+    )
     assert result.returncode == 0, result.stderr
     return request.param, os.path.join(only_run_dir(out), "checkpoint.pt")
 
@@ -247,20 +316,42 @@ def test_resume_decides_on_the_flags_typed(small_checkpoint, tmp_path):
     taken, and a typed overridable flag counts even at its default (--checkpoint-every 0)."""
     script, checkpoint = small_checkpoint
     more = ["--total-episodes", "6"]
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--learning-rate", "0.01"),
-                          "--learning-rate 0.01 differs from the checkpoint's 0.005")
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--batch-size", "1024"),
-                          "--batch-size 1024 differs from the checkpoint's 16")
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--buffer-size", "5000"),
-                          "--buffer-size 5000 differs from the checkpoint's 1000000")
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--env=simple_tag"),
-                          "--env simple_tag differs from the checkpoint's simple_spread")
-    assert_one_line_error(run_in_process(script, "--resume", checkpoint, *more, "--n-good", "1"),
-                          "--n-good does not apply to the checkpoint's --env simple_spread")
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, *more, "--learning-rate", "0.01"),
+        "--learning-rate 0.01 differs from the checkpoint's 0.005",
+    )
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, *more, "--batch-size", "1024"),
+        "--batch-size 1024 differs from the checkpoint's 16",
+    )
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, *more, "--buffer-size", "5000"),
+        "--buffer-size 5000 differs from the checkpoint's 1000000",
+    )
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, *more, "--env=simple_tag"),
+        "--env simple_tag differs from the checkpoint's simple_spread",
+    )
+    assert_one_line_error(
+        run_in_process(script, "--resume", checkpoint, *more, "--n-good", "1"),
+        "--n-good does not apply to the checkpoint's --env simple_spread",
+    )
     copy = tmp_path / "run"
     shutil.copytree(os.path.dirname(checkpoint), copy)
-    resumed = run_in_process(script, "--resume", str(copy / "checkpoint.pt"), *more, "--env", "simple_spread",
-                             "--n-agents", "3", "--batch_size", "16", "--checkpoint-every", "0")
+    resumed = run_in_process(
+        script,
+        "--resume",
+        str(copy / "checkpoint.pt"),
+        *more,
+        "--env",
+        "simple_spread",
+        "--n-agents",
+        "3",
+        "--batch_size",
+        "16",
+        "--checkpoint-every",
+        "0",
+    )
     assert resumed.returncode == 0, resumed.stderr
     summary = summary_of(copy)
     assert summary["episodes"] == 6 and summary["args"]["checkpoint_every"] == 0
@@ -270,16 +361,18 @@ def test_resume_decides_on_the_flags_typed(small_checkpoint, tmp_path):
 def tensor_records(path):
     """The zip records of a checkpoint's tensors, in their order."""
     with zipfile.ZipFile(path) as archive:
-        return sorted((info for info in archive.infolist() if "/data/" in info.filename and info.file_size > 0),
-                      key=lambda info: int(info.filename.rsplit("/", 1)[1]))
+        return sorted(
+            (info for info in archive.infolist() if "/data/" in info.filename and info.file_size > 0),
+            key=lambda info: int(info.filename.rsplit("/", 1)[1]),
+        )
 
 
 def flip_byte(path, record, destination):
     """A copy of the checkpoint with one byte changed in a tensor's data (the low byte of its first
     number: still a finite, plausible value)."""
     data = bytearray(open(path, "rb").read())
-    name_length = int.from_bytes(data[record.header_offset + 26:record.header_offset + 28], "little")
-    extra_length = int.from_bytes(data[record.header_offset + 28:record.header_offset + 30], "little")
+    name_length = int.from_bytes(data[record.header_offset + 26 : record.header_offset + 28], "little")
+    extra_length = int.from_bytes(data[record.header_offset + 28 : record.header_offset + 30], "little")
     data[record.header_offset + 30 + name_length + extra_length] ^= 0x01
     destination.write_bytes(bytes(data))
 

@@ -50,8 +50,12 @@ def test_diagnostics_are_logged_and_change_no_number(script, tmp_path):
     assert logged.returncode == 0 and quiet.returncode == 0, logged.stderr + quiet.stderr
     logged_dir, quiet_dir = only_run_dir(tmp_path / "logged"), only_run_dir(tmp_path / "quiet")
     tags = scalar_tags(logged_dir)
-    for tag in ["optimizer/param_step/actor/agent", "optimizer/param_step/critic/agent",
-                "optimizer/moment_cosine/actor/agent", "optimizer/moment_cosine/critic/agent"]:
+    for tag in [
+        "optimizer/param_step/actor/agent",
+        "optimizer/param_step/critic/agent",
+        "optimizer/moment_cosine/actor/agent",
+        "optimizer/moment_cosine/critic/agent",
+    ]:
         assert tag in tags
     assert ("sharing/staleness/agent" in tags) == (script == "maddpg_ps.py")
     assert not {tag for tag in scalar_tags(quiet_dir) if tag.startswith("optimizer/")}

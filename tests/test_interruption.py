@@ -78,8 +78,17 @@ def test_resume_without_buffer_refills_it(script, tmp_path):
 @pytest.mark.parametrize("script", SCRIPTS)
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_with_checkpoint_and_summary(script, signum, tmp_path):
-    command = [sys.executable, os.path.join(ROOT, script), *SHORT, "--total-episodes", "100000",
-               "--print-every", "20", "--output-dir", str(tmp_path)]
+    command = [
+        sys.executable,
+        os.path.join(ROOT, script),
+        *SHORT,
+        "--total-episodes",
+        "100000",
+        "--print-every",
+        "20",
+        "--output-dir",
+        str(tmp_path),
+    ]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
     for line in process.stdout:  # wait until training is under way, past learning_starts
         if line.startswith("episode 20/"):
@@ -96,8 +105,7 @@ def test_signal_stops_with_checkpoint_and_summary(script, signum, tmp_path):
     checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
     assert checkpoint["episode"] == summary["episodes"]
     assert not [name for name in os.listdir(run_dir) if ".tmp" in name]  # nothing half-written
-    resumed = run(script, "--resume", os.path.join(run_dir, "checkpoint.pt"),
-                  "--total-episodes", str(summary["episodes"] + 4))
+    resumed = run(script, "--resume", os.path.join(run_dir, "checkpoint.pt"), "--total-episodes", str(summary["episodes"] + 4))
     assert resumed.returncode == 0, resumed.stderr
     assert summary_of(run_dir)["episodes"] == summary["episodes"] + 4
 
@@ -105,8 +113,19 @@ def test_signal_stops_with_checkpoint_and_summary(script, signum, tmp_path):
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_non_finite_values_stop_the_run_and_keep_the_last_good_checkpoint(script, tmp_path):
     # lr 1e30 sends the weights to inf within a few updates
-    result = run(script, *SHORT, "--total-episodes", "200", "--learning-starts", "300", "--checkpoint-every", "4",
-                 "--learning-rate", "1e30", output_dir=tmp_path)
+    result = run(
+        script,
+        *SHORT,
+        "--total-episodes",
+        "200",
+        "--learning-starts",
+        "300",
+        "--checkpoint-every",
+        "4",
+        "--learning-rate",
+        "1e30",
+        output_dir=tmp_path,
+    )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: non-finite") and "of agent agent_" in lines[0]
@@ -122,9 +141,25 @@ def test_non_finite_values_stop_the_run_and_keep_the_last_good_checkpoint(script
 def test_resume_is_exact_with_the_gap_options(tmp_path):
     """MADDPG-PS's carried share credit, share counts, aligned critics and shared Adam moments survive
     a stop and resume: the resumed run ends with the uninterrupted run's numbers."""
-    common = [*SHORT, "--checkpoint-buffer", "--save-model", "--seed", "7", "--print-every", "4", "--share-every", "75",
-              "--share-schedule", "constant", "--reward", "team", "--agent-id", "--critic-slots", "aligned",
-              "--share-optimizer-state"]
+    common = [
+        *SHORT,
+        "--checkpoint-buffer",
+        "--save-model",
+        "--seed",
+        "7",
+        "--print-every",
+        "4",
+        "--share-every",
+        "75",
+        "--share-schedule",
+        "constant",
+        "--reward",
+        "team",
+        "--agent-id",
+        "--critic-slots",
+        "aligned",
+        "--share-optimizer-state",
+    ]
     assert run("maddpg_ps.py", *common, output_dir=tmp_path / "whole").returncode == 0
     code, stdout, stderr = interrupt_after("maddpg_ps.py", common, "episode 12/24", tmp_path / "parts")
     assert "continue with --resume" in stdout, stderr
@@ -218,8 +253,7 @@ def full_disk(monkeypatch, root, fails):
 def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_last_good_one(tmp_path, monkeypatch):
     writes = []
     # every file but the first, and the run's lock (opened before any)
-    full_disk(monkeypatch, tmp_path,
-              lambda path: not path.endswith("run.lock") and (writes.append(path) or len(writes) > 1))
+    full_disk(monkeypatch, tmp_path, lambda path: not path.endswith("run.lock") and (writes.append(path) or len(writes) > 1))
     result = run_in_process("maddpg.py", *SHORT, "--checkpoint-every", "4", "--checkpoint-buffer", output_dir=tmp_path)
     monkeypatch.undo()
     assert result.returncode == 1
@@ -227,8 +261,9 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_last_good_one(t
     run_dir = only_run_dir(tmp_path)
     assert f"cannot write {os.path.join(run_dir, 'checkpoint.pt')!r}: No space left on device" in line
     assert "its last good checkpoint (if any) is kept; returns.csv and summary.json could not be written either" in line
-    assert sorted(os.listdir(run_dir)) == sorted(["checkpoint.pt", "run.lock",
-                                                  *[n for n in os.listdir(run_dir) if n.startswith("events")]])
+    assert sorted(os.listdir(run_dir)) == sorted(
+        ["checkpoint.pt", "run.lock", *[n for n in os.listdir(run_dir) if n.startswith("events")]]
+    )
     assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == 4
 
 
@@ -291,7 +326,9 @@ def test_non_finite_actions_stop_training_evaluation_and_resume_in_one_line(tmp_
     state["sha256"] = maddpg.payload_digest(state)
     torch.save(state, tmp_path / "nan.pt")
     refused = run_in_process("maddpg.py", "--evaluate", str(tmp_path / "nan.pt"))
-    assert refused.returncode == 2 and "the checkpoint's actor of agent agent_1 has non-finite parameters" in one_error_line(refused)
+    assert refused.returncode == 2 and "the checkpoint's actor of agent agent_1 has non-finite parameters" in one_error_line(
+        refused
+    )
 
 
 def test_a_resume_removes_what_a_killed_write_left(tmp_path):
@@ -341,8 +378,16 @@ def test_a_kill_during_the_final_evaluation_keeps_returns_and_summary(tmp_path):
 
 def test_sighup_stops_like_sigterm_even_without_a_terminal(tmp_path):
     # the terminal is gone: every print after the signal's fails
-    process, lines = started("maddpg_ps.py", *SHORT, "--total-episodes", "100000", "--print-every", "20",
-                             output_dir=tmp_path, close_after="SIGHUP: stopping after this episode")
+    process, lines = started(
+        "maddpg_ps.py",
+        *SHORT,
+        "--total-episodes",
+        "100000",
+        "--print-every",
+        "20",
+        output_dir=tmp_path,
+        close_after="SIGHUP: stopping after this episode",
+    )
     signal_after(process, lines, "episode 20/", signal.SIGHUP)
     assert "Traceback" not in process.stderr.read()
     run_dir = only_run_dir(tmp_path)
@@ -359,18 +404,32 @@ def test_signals_at_start_up_and_in_evaluate_leave_nothing_half_made(tmp_path):
     assert process.wait(timeout=60) == 128 + signal.SIGINT
     assert "Traceback" not in process.stderr.read()
     assert not os.path.exists(tmp_path / "early") or all(  # unless the signal came as training began
-        summary_of(os.path.join(tmp_path / "early", d))["status"] == "interrupted" for d in os.listdir(tmp_path / "early"))
+        summary_of(os.path.join(tmp_path / "early", d))["status"] == "interrupted" for d in os.listdir(tmp_path / "early")
+    )
     # SIGTERM while the run directory is made: a whole interrupted run (one episode), not an empty folder
-    script = ("import os, runpy, signal, sys; from torch.utils.tensorboard import SummaryWriter; init = SummaryWriter.__init__\n"
-              "def slow(self, *a, **k): os.kill(os.getpid(), signal.SIGTERM); init(self, *a, **k)\n"
-              "SummaryWriter.__init__ = slow; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
-    made = subprocess.run([sys.executable, "-c", script, os.path.join(ROOT, "maddpg_ps.py"), *SHORT,
-                           "--output-dir", str(tmp_path / "made")], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    script = (
+        "import os, runpy, signal, sys; from torch.utils.tensorboard import SummaryWriter; init = SummaryWriter.__init__\n"
+        "def slow(self, *a, **k): os.kill(os.getpid(), signal.SIGTERM); init(self, *a, **k)\n"
+        "SummaryWriter.__init__ = slow; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
+    )
+    made = subprocess.run(
+        [sys.executable, "-c", script, os.path.join(ROOT, "maddpg_ps.py"), *SHORT, "--output-dir", str(tmp_path / "made")],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     assert made.returncode == 128 + signal.SIGTERM, made.stderr
     run_dir = only_run_dir(tmp_path / "made")
     assert summary_of(run_dir)["status"] == "interrupted" and summary_of(run_dir)["episodes"] == 1
     # Ctrl-C during --evaluate: status 130, no traceback, no evaluation.json
-    process, lines = started("maddpg_ps.py", "--evaluate", os.path.join(run_dir, "checkpoint.pt"),
-                             "--eval-episodes", "100000", output_dir=tmp_path / "unused")
+    process, lines = started(
+        "maddpg_ps.py",
+        "--evaluate",
+        os.path.join(run_dir, "checkpoint.pt"),
+        "--eval-episodes",
+        "100000",
+        output_dir=tmp_path / "unused",
+    )
     signal_after(process, lines, "evaluating ", signal.SIGINT)
     assert "Traceback" not in process.stderr.read() and not os.path.exists(os.path.join(run_dir, "evaluation.json"))

@@ -1,8 +1,6 @@
 """MADDPG and MADDPG-PS learn: after a short training on simple_spread, the noise-free policy
 beats uniformly random actions on the same evaluation episodes by a margin chance cannot explain."""
 
-import os
-
 import numpy as np
 import pytest
 
@@ -18,8 +16,21 @@ EVAL_EPISODES = 400
 # Faster than the defaults so that the test takes ~40 s: updates every 25 steps on 256 samples.
 # MADDPG-PS updates one agent of the three per policy evolution, so it gets 1500 episodes.
 EPISODES = {"maddpg.py": "1000", "maddpg_ps.py": "1500"}
-BUDGET = ["--env", "simple_spread", "--learning-starts", "2000", "--batch-size", "256",
-          "--train-every", "25", "--print-every", "250", "--save-model", "--eval-episodes", str(EVAL_EPISODES)]
+BUDGET = [
+    "--env",
+    "simple_spread",
+    "--learning-starts",
+    "2000",
+    "--batch-size",
+    "256",
+    "--train-every",
+    "25",
+    "--print-every",
+    "250",
+    "--save-model",
+    "--eval-episodes",
+    str(EVAL_EPISODES),
+]
 
 
 def random_policy_returns(seed: int) -> np.ndarray:
@@ -41,8 +52,11 @@ def random_policy_returns(seed: int) -> np.ndarray:
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_trained_policy_beats_random(script, tmp_path):
     # the paper's reading of I6 and I8, under which the bars' power was measured (not the defaults)
-    extra = (["--share-every", "100", "--alpha", "0.95", "--no-share-optimizer-state", "--critic-slots", "sender"]
-             if script == "maddpg_ps.py" else [])
+    extra = (
+        ["--share-every", "100", "--alpha", "0.95", "--no-share-optimizer-state", "--critic-slots", "sender"]
+        if script == "maddpg_ps.py"
+        else []
+    )
     result = run(script, *BUDGET, "--total-episodes", EPISODES[script], *extra, output_dir=tmp_path, timeout=400)
     assert result.returncode == 0, result.stderr
     evaluation = summary_of(only_run_dir(tmp_path))["evaluation"]

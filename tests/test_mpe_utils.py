@@ -54,13 +54,20 @@ def test_counts_change_the_agents():
     assert [s.role for s in specs] == ["leadadversary", "adversary", "agent", "agent", "agent"]
 
 
-@pytest.mark.parametrize("env_id, counts, message", [
-    ("nope", {}, "unknown --env 'nope'; choose one of: simple,"),
-    ("simple_tag", {"n_agents": 3}, "--n-agents does not apply to --env simple_tag (it takes: --n-good, --n-adversaries, --n-obstacles)"),
-    ("simple_push", {"n_good": 2}, "--n-good does not apply to --env simple_push (it takes: no count flags)"),
-    ("simple_spread", {"n_agents": 0}, "--n-agents must be >= 1, got 0"),
-    ("simple_tag", {"n_obstacles": -1}, "--n-obstacles must be >= 0, got -1"),
-])
+@pytest.mark.parametrize(
+    "env_id, counts, message",
+    [
+        ("nope", {}, "unknown --env 'nope'; choose one of: simple,"),
+        (
+            "simple_tag",
+            {"n_agents": 3},
+            "--n-agents does not apply to --env simple_tag (it takes: --n-good, --n-adversaries, --n-obstacles)",
+        ),
+        ("simple_push", {"n_good": 2}, "--n-good does not apply to --env simple_push (it takes: no count flags)"),
+        ("simple_spread", {"n_agents": 0}, "--n-agents must be >= 1, got 0"),
+        ("simple_tag", {"n_obstacles": -1}, "--n-obstacles must be >= 0, got -1"),
+    ],
+)
 def test_bad_counts_are_one_clear_error(env_id, counts, message):
     with pytest.raises(ConfigError) as error:
         mpe_utils.scenario_kwargs(env_id, counts)
@@ -68,8 +75,11 @@ def test_bad_counts_are_one_clear_error(env_id, counts, message):
 
 
 def test_classes_must_be_contiguous():
-    specs = [mpe_utils.AgentSpec("agent_0", "agent", 4, (5,)), mpe_utils.AgentSpec("adversary_0", "adversary", 4, (5,)),
-             mpe_utils.AgentSpec("agent_1", "agent", 4, (5,))]
+    specs = [
+        mpe_utils.AgentSpec("agent_0", "agent", 4, (5,)),
+        mpe_utils.AgentSpec("adversary_0", "adversary", 4, (5,)),
+        mpe_utils.AgentSpec("agent_1", "agent", 4, (5,)),
+    ]
     with pytest.raises(ConfigError, match="not listed together"):
         mpe_utils.agent_classes(specs)
 
@@ -103,16 +113,28 @@ def test_task_metrics_of_simple_spread_and_tag():
     names = env.possible_agents
     _, _, _, _, infos = env.step({n: np.full(5, 0.2, np.float32) for n in names})
     assert set(mpe_utils.step_task_metrics("simple_tag", infos, names)) == {"touches"}
-    summary = mpe_utils.summarize_task_metrics("simple_spread", [{"collisions": 2.0, "min_dist_sum": 50.0, "occupied_landmarks": 0.0},
-                                                                 {"collisions": 4.0, "min_dist_sum": 25.0, "occupied_landmarks": 25.0}], 25)
-    assert summary == {"collisions_per_episode": 3.0, "mean_min_dist_sum_per_step": 1.5, "mean_occupied_landmarks_per_step": 0.5}
+    summary = mpe_utils.summarize_task_metrics(
+        "simple_spread",
+        [
+            {"collisions": 2.0, "min_dist_sum": 50.0, "occupied_landmarks": 0.0},
+            {"collisions": 4.0, "min_dist_sum": 25.0, "occupied_landmarks": 25.0},
+        ],
+        25,
+    )
+    assert summary == {
+        "collisions_per_episode": 3.0,
+        "mean_min_dist_sum_per_step": 1.5,
+        "mean_occupied_landmarks_per_step": 0.5,
+    }
 
 
 def original_team_reward(env_id, world):
     """The original environments' shared reward, written from their scenario code on the world's
     state: every agent's original reward, summed (environment.py's shared_reward)."""
+
     def dist(a, b):
         return np.sqrt(np.sum(np.square(a.state.p_pos - b.state.p_pos)))
+
     total = 0.0
     for agent in world.agents:
         if env_id == "simple_spread":  # -sum of landmark distances, -1 per collision, itself included
@@ -120,15 +142,22 @@ def original_team_reward(env_id, world):
             reward -= sum(1 for a in world.agents if dist(a, agent) < a.size + agent.size)
         elif env_id == "simple_speaker_listener":  # both: -(listener to goal)^2
             first = world.agents[0]
-            reward = -dist(first.goal_a, first.goal_b) ** 2
+            reward = -(dist(first.goal_a, first.goal_b) ** 2)
         else:  # simple_reference: -(the other agent to its goal)^2
-            reward = -dist(agent.goal_a, agent.goal_b) ** 2
+            reward = -(dist(agent.goal_a, agent.goal_b) ** 2)
         total += reward
     return total
 
 
-@pytest.mark.parametrize("env_id, counts", [("simple_spread", {"n_agents": 3}), ("simple_spread", {"n_agents": 4}),
-                                            ("simple_speaker_listener", {}), ("simple_reference", {})])
+@pytest.mark.parametrize(
+    "env_id, counts",
+    [
+        ("simple_spread", {"n_agents": 3}),
+        ("simple_spread", {"n_agents": 4}),
+        ("simple_speaker_listener", {}),
+        ("simple_reference", {}),
+    ],
+)
 def test_team_reward_is_the_originals_shared_reward(env_id, counts):
     env = mpe_utils.make_env(env_id, counts)
     env.reset(seed=3)

@@ -14,7 +14,6 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks", "peers"))
 
 import agilerl_maddpg  # noqa: E402  (imports agilerl only inside run())
 import compare  # noqa: E402
-
 import mpe_utils  # noqa: E402
 
 AGILERL_PYTHON = compare.AGILERL_PYTHON  # $AGILERL_PYTHON, else <checkout>/.venv-agilerl/bin/python
@@ -33,8 +32,9 @@ def test_evolutions_in_the_window_match_maddpg_py():
 @pytest.mark.unit
 def test_renamed_agents_only_change_the_keys():
     plain = mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25)
-    renamed = agilerl_maddpg.RenamedAgents(mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25),
-                                           ["agent0", "agent1", "agent2"])
+    renamed = agilerl_maddpg.RenamedAgents(
+        mpe_utils.make_env("simple_spread", {"n_agents": 3}, 25), ["agent0", "agent1", "agent2"]
+    )
     obs_a, _ = plain.reset(seed=3)
     obs_b, _ = renamed.reset(seed=3)
     assert list(obs_b) == ["agent0", "agent1", "agent2"]
@@ -49,9 +49,23 @@ def test_renamed_agents_only_change_the_keys():
 @pytest.mark.skipif(not os.path.exists(AGILERL_PYTHON), reason=f"no AgileRL venv at {AGILERL_PYTHON}")
 @pytest.mark.slow
 def test_agilerl_run_learns_in_its_window(tmp_path):
-    out = subprocess.run([AGILERL_PYTHON, os.path.join(ROOT, "benchmarks", "peers", "agilerl_maddpg.py"),
-                          "--episodes", "4", "--learning-starts", "100", "--batch-size", "32"],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    out = subprocess.run(
+        [
+            AGILERL_PYTHON,
+            os.path.join(ROOT, "benchmarks", "peers", "agilerl_maddpg.py"),
+            "--episodes",
+            "4",
+            "--learning-starts",
+            "100",
+            "--batch-size",
+            "32",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["warmup_episodes"] == 4 and result["episodes"] == 4 and result["env_steps"] == 200
@@ -63,8 +77,15 @@ def test_agilerl_run_learns_in_its_window(tmp_path):
 @pytest.mark.unit
 def test_missing_agilerl_python_is_one_line(tmp_path):
     missing = str(tmp_path / "no-venv" / "bin" / "python")
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],
-                         capture_output=True, text=True, timeout=60, env={**os.environ, "AGILERL_PYTHON": missing})
+    out = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "AGILERL_PYTHON": missing},
+    )
     assert out.returncode == 2 and out.stdout == ""
-    assert out.stderr == (f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
-                          "benchmarks/peers/README.md makes the venv)\n")
+    assert out.stderr == (
+        f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
+        "benchmarks/peers/README.md makes the venv)\n"
+    )

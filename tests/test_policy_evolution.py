@@ -16,19 +16,34 @@ def setup(module, n_agents, seed=0):
     """Networks, optimizers and a filled buffer for n_agents of OBS observations and ACT actions."""
     torch.manual_seed(seed)
     joint_obs, joint_act = OBS * n_agents, ACT * n_agents
-    networks = {"actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
-                "critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)],
-                "target_actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
-                "target_critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)]}
-    optimizers = {kind: [torch.optim.Adam(net.parameters(), lr=0.01) for net in networks[kind]] for kind in ("actor", "critic")}
+    networks = {
+        "actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
+        "critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)],
+        "target_actor": [module.Actor(OBS, ACT, 16) for _ in range(n_agents)],
+        "target_critic": [module.Critic(joint_obs, joint_act, 16) for _ in range(n_agents)],
+    }
+    optimizers = {
+        kind: [torch.optim.Adam(net.parameters(), lr=0.01) for net in networks[kind]] for kind in ("actor", "critic")
+    }
     buffer = module.ReplayBuffer(100, [OBS] * n_agents, [ACT] * n_agents)
     rng = np.random.default_rng(seed)
     for _ in range(100):
-        buffer.add(rng.normal(size=joint_obs), rng.random(joint_act), rng.normal(size=n_agents), rng.normal(size=joint_obs), False)
+        buffer.add(
+            rng.normal(size=joint_obs), rng.random(joint_act), rng.normal(size=n_agents), rng.normal(size=joint_obs), False
+        )
     slices = lambda size: [slice(size * i, size * (i + 1)) for i in range(n_agents)]  # noqa: E731
     args = module.Args(batch_size=16, hidden_dim=16)
-    agents = module.Agents(networks["actor"], networks["critic"], networks["target_actor"], networks["target_critic"],
-                           optimizers["actor"], optimizers["critic"], slices(OBS), slices(ACT), [(ACT,)] * n_agents)
+    agents = module.Agents(
+        networks["actor"],
+        networks["critic"],
+        networks["target_actor"],
+        networks["target_critic"],
+        optimizers["actor"],
+        optimizers["critic"],
+        slices(OBS),
+        slices(ACT),
+        [(ACT,)] * n_agents,
+    )
     return agents, networks, optimizers, buffer, args
 
 
@@ -80,8 +95,14 @@ def test_maddpg_updates_every_agent_once_in_order(monkeypatch):
     torch.manual_seed(7)
     maddpg.policy_evolution(buffer, spied, np.random.default_rng(5), args, torch.device("cpu"))
     batches = [call[2] for call in calls if call[0] == "sample"]
-    assert [call[:2] for call in calls] == [("sample", args.batch_size), ("update", 0), ("sample", args.batch_size),
-                                            ("update", 1), ("sample", args.batch_size), ("update", 2)]
+    assert [call[:2] for call in calls] == [
+        ("sample", args.batch_size),
+        ("update", 0),
+        ("sample", args.batch_size),
+        ("update", 1),
+        ("sample", args.batch_size),
+        ("update", 2),
+    ]
     assert [call[2] for call in calls if call[0] == "update"] == batches  # each agent on the batch drawn for it
     assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(spied.networks())[kind]))
 
@@ -95,9 +116,18 @@ def test_maddpg_ps_draws_one_agent_updates_it_and_shares_it(due):
     classes = {"agent": [0, 1, 2], "adversary": [3, 4]}  # only "agent" shares; "adversary" trains as in MADDPG
     drawn = [0, 1, 2][np.random.default_rng(9).integers(3)]  # the draw of [Alg1 L8], from the same stream
     # [Alg1 L12]: the class last shared 100 * due steps ago, and shares every 100 steps: `due` shares fall due
-    schedule = ps.ShareSchedule(classes, ["agent"], np.random.default_rng(9), share_every=100, share_every_end=50,
-                                schedule="constant", episodes=1.0, last_share_step={"agent": 1000 - 100 * due},
-                                share_credit={"agent": 0}, shares={"agent": 0})
+    schedule = ps.ShareSchedule(
+        classes,
+        ["agent"],
+        np.random.default_rng(9),
+        share_every=100,
+        share_every_end=50,
+        schedule="constant",
+        episodes=1.0,
+        last_share_step={"agent": 1000 - 100 * due},
+        share_credit={"agent": 0},
+        shares={"agent": 0},
+    )
     before = snapshot(networks)
     losses = ps.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"), schedule, 1000, 0)
     after = snapshot(networks)
@@ -128,9 +158,18 @@ def test_maddpg_ps_auto_critic_slots_share_as_the_reward_decides(reward, same_as
     for slots in ("auto", "sender", "aligned"):
         agents, networks, _, buffer, args = setup(ps, 3)
         args = dataclasses.replace(args, env="simple_spread", reward=reward, critic_slots=slots)
-        schedule = ps.ShareSchedule({"agent": [0, 1, 2]}, ["agent"], np.random.default_rng(9), share_every=100,
-                                    share_every_end=50, schedule="constant", episodes=1.0, last_share_step={"agent": 900},
-                                    share_credit={"agent": 0}, shares={"agent": 0})
+        schedule = ps.ShareSchedule(
+            {"agent": [0, 1, 2]},
+            ["agent"],
+            np.random.default_rng(9),
+            share_every=100,
+            share_every_end=50,
+            schedule="constant",
+            episodes=1.0,
+            last_share_step={"agent": 900},
+            share_credit={"agent": 0},
+            shares={"agent": 0},
+        )
         ps.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"), schedule, 1000, 0)
         results[slots] = snapshot(networks)["critic"]
     assert all(torch.equal(a, b) for a, b in zip(results["auto"], results[same_as]))

@@ -120,7 +120,9 @@ def test_resolve_ps_classes():
     assert maddpg_ps.resolve_ps_classes(None, classes, "simple_tag") == ["adversary", "agent"]
     assert maddpg_ps.resolve_ps_classes(["none"], classes, "simple_tag") == []
     assert maddpg_ps.resolve_ps_classes(["adversary"], classes, "simple_tag") == ["adversary"]
-    with pytest.raises(maddpg_ps.ConfigError, match="--ps-classes good is not a class of simple_tag; its classes are: adversary, agent"):
+    with pytest.raises(
+        maddpg_ps.ConfigError, match="--ps-classes good is not a class of simple_tag; its classes are: adversary, agent"
+    ):
         maddpg_ps.resolve_ps_classes(["good"], classes, "simple_tag")
 
 
@@ -169,7 +171,7 @@ def test_aligned_critic_columns_swap_the_two_agents_slots():
     sender = maddpg_ps.Critic(6, 3, 8)
     receiver = maddpg_ps.Critic(6, 3, 8)
     networks = {"critic": [sender, maddpg_ps.Critic(6, 3, 8), receiver]}
-    columns = lambda i, k: maddpg_ps.aligned_critic_columns(9, obs_slices, action_slices, i, k)
+    columns = lambda i, k: maddpg_ps.aligned_critic_columns(9, obs_slices, action_slices, i, k)  # noqa: E731
     maddpg_ps.share_within_class_(networks, [0, 2], 0, ("critic",), 1.0, 0.0, np.random.default_rng(0), columns)
     obs, actions = torch.randn(5, 6), torch.randn(5, 3)
     swapped_obs = obs[:, [4, 5, 2, 3, 0, 1]]
@@ -183,14 +185,13 @@ def test_shared_optimizer_state_moves_like_the_parameters():
     networks = make_networks(n=2)
     optimizers = {"actor": [torch.optim.Adam(a.parameters(), lr=0.01) for a in networks["actor"]]}
     for step in range(3):  # the sender steps 3 times, the receiver once
-        for k in ([0, 1] if step == 0 else [0]):
+        for k in [0, 1] if step == 0 else [0]:
             optimizers["actor"][k].zero_grad()
             networks["actor"][k](torch.randn(4, 3)).pow(2).sum().backward()
             optimizers["actor"][k].step()
-    first = lambda k: optimizers["actor"][k].state[next(networks["actor"][k].parameters())]
+    first = lambda k: optimizers["actor"][k].state[next(networks["actor"][k].parameters())]  # noqa: E731
     before = {k: {key: value.clone() for key, value in first(k).items()} for k in (0, 1)}
-    maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0),
-                                  optimizers=optimizers)
+    maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0), optimizers=optimizers)
     for key in ("exp_avg", "exp_avg_sq"):
         assert torch.allclose(first(1)[key], 0.95 * before[0][key] + 0.05 * before[1][key], atol=1e-7)
         assert torch.equal(first(0)[key], before[0][key])
@@ -206,7 +207,7 @@ def test_two_soft_shares_leave_a_squared_gap():
     for _ in range(2):
         maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0))
     gap = flat(networks["actor"][1]) - before["actor"][0]
-    assert torch.allclose(gap, 0.05 ** 2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)
+    assert torch.allclose(gap, 0.05**2 * (before["actor"][1] - before["actor"][0]), atol=1e-6)
 
 
 def test_critic_slots_auto_decides_per_class_from_the_reward():

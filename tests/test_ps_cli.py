@@ -24,10 +24,13 @@ def assert_same_networks(a, b):
             assert all(torch.equal(x[k], y[k]) for k in x), kind
 
 
-@pytest.mark.parametrize("env_args", [
-    ["--env", "simple_push"],  # every class has a single agent
-    ["--env", "simple_spread", "--ps-classes", "none"],  # no class shares
-])
+@pytest.mark.parametrize(
+    "env_args",
+    [
+        ["--env", "simple_push"],  # every class has a single agent
+        ["--env", "simple_spread", "--ps-classes", "none"],  # no class shares
+    ],
+)
 def test_equals_maddpg_when_nothing_is_shared(env_args, tmp_path):
     common = [*SHORT, "--save-model", "--seed", "2"]
     maddpg = run("maddpg.py", *[a for a in env_args if a not in ("--ps-classes", "none")], *common, output_dir=tmp_path / "m")
@@ -41,8 +44,19 @@ def test_equals_maddpg_when_nothing_is_shared(env_args, tmp_path):
 
 def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
     # one policy evolution (at step 200), alpha 0 so that sharing changes nothing
-    one = ["--total-episodes", "8", "--batch-size", "64", "--train-every", "200", "--alpha", "0", "--save-model",
-           "--share-schedule", "constant"]
+    one = [
+        "--total-episodes",
+        "8",
+        "--batch-size",
+        "64",
+        "--train-every",
+        "200",
+        "--alpha",
+        "0",
+        "--save-model",
+        "--share-schedule",
+        "constant",
+    ]
     assert run("maddpg_ps.py", *one, "--learning-starts", "200", output_dir=tmp_path / "one").returncode == 0
     assert run("maddpg_ps.py", *one, "--learning-starts", "100000", output_dir=tmp_path / "none").returncode == 0
     _, trained = final(only_run_dir(tmp_path / "one"))
@@ -54,15 +68,41 @@ def test_only_the_drawn_agent_learns_in_a_policy_evolution(tmp_path):
 
 def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
     # critics as sent (I8's paper reading): the default, aligned, sends each receiver a column-permuted copy
-    result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
-                 "--ps-classes", "adversary", "--critic-slots", "sender", "--save-model", output_dir=tmp_path / "all")
+    result = run(
+        "maddpg_ps.py",
+        "--env",
+        "simple_tag",
+        *SHORT,
+        "--alpha",
+        "1",
+        "--share-schedule",
+        "constant",
+        "--ps-classes",
+        "adversary",
+        "--critic-slots",
+        "sender",
+        "--save-model",
+        output_dir=tmp_path / "all",
+    )
     assert result.returncode == 0, result.stderr
     _, checkpoint = final(only_run_dir(tmp_path / "all"))
     for kind in KINDS:
         adversaries = checkpoint[kind][:3]
         assert all(torch.equal(adversaries[0][k], other[k]) for other in adversaries[1:] for k in other), kind
-    result = run("maddpg_ps.py", "--env", "simple_tag", *SHORT, "--alpha", "1", "--share-schedule", "constant",
-                 "--share-nets", "actor", "--save-model", output_dir=tmp_path / "actor")
+    result = run(
+        "maddpg_ps.py",
+        "--env",
+        "simple_tag",
+        *SHORT,
+        "--alpha",
+        "1",
+        "--share-schedule",
+        "constant",
+        "--share-nets",
+        "actor",
+        "--save-model",
+        output_dir=tmp_path / "actor",
+    )
     assert result.returncode == 0, result.stderr
     _, checkpoint = final(only_run_dir(tmp_path / "actor"))
     actors, critics = checkpoint["actor"][:3], checkpoint["critic"][:3]
@@ -71,8 +111,19 @@ def test_alpha_one_makes_a_class_identical_and_leaves_the_other(tmp_path):
 
 
 def test_main_command_runs_and_reports_sharing(tmp_path):
-    result = run("maddpg_ps.py", "--env", "simple_spread", "--n-agents", "4", "--share-every", "100", "--alpha", "0.95",
-                 *SHORT, output_dir=tmp_path)
+    result = run(
+        "maddpg_ps.py",
+        "--env",
+        "simple_spread",
+        "--n-agents",
+        "4",
+        "--share-every",
+        "100",
+        "--alpha",
+        "0.95",
+        *SHORT,
+        output_dir=tmp_path,
+    )
     assert result.returncode == 0, result.stderr
     run_dir = only_run_dir(tmp_path)
     summary = summary_of(run_dir)
@@ -80,21 +131,35 @@ def test_main_command_runs_and_reports_sharing(tmp_path):
     assert summary["sharing"]["alpha"] == 0.95 and summary["sharing"]["share_every"] == 100
     assert 0 < summary["sharing_seconds"] < summary["policy_evolution_seconds"]
     tags = scalar_tags(run_dir)
-    for tag in ["sharing/param_distance_before/actor/agent", "sharing/param_distance_after/critic/agent",
-                "sharing/interval/agent", "charts/sharing_seconds", "charts/policy_evolution_seconds"]:
+    for tag in [
+        "sharing/param_distance_before/actor/agent",
+        "sharing/param_distance_after/critic/agent",
+        "sharing/interval/agent",
+        "charts/sharing_seconds",
+        "charts/policy_evolution_seconds",
+    ]:
         assert tag in tags
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--env", "simple_tag", "--ps-classes", "good"], "--ps-classes good is not a class of simple_tag; its classes are: adversary, agent"),
-    (["--alpha", "1.5"], "--alpha must be in [0, 1], got 1.5"),
-    (["--share-every", "0"], "--share-every must be >= 1"),
-    (["--share-every-end", "0"], "--share-every-end must be >= 1"),
-    (["--share-schedule", "constant", "--share-every-end", "500"], "--share-every-end does not apply to --share-schedule constant"),
-    (["--share-schedule-fraction", "0"], "--share-schedule-fraction must be in (0, 1]"),
-    (["--share-noise", "-0.1"], "--share-noise must be >= 0"),
-    (["--share-nets", "actor", "actor"], "--share-nets takes distinct names"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            ["--env", "simple_tag", "--ps-classes", "good"],
+            "--ps-classes good is not a class of simple_tag; its classes are: adversary, agent",
+        ),
+        (["--alpha", "1.5"], "--alpha must be in [0, 1], got 1.5"),
+        (["--share-every", "0"], "--share-every must be >= 1"),
+        (["--share-every-end", "0"], "--share-every-end must be >= 1"),
+        (
+            ["--share-schedule", "constant", "--share-every-end", "500"],
+            "--share-every-end does not apply to --share-schedule constant",
+        ),
+        (["--share-schedule-fraction", "0"], "--share-schedule-fraction must be in (0, 1]"),
+        (["--share-noise", "-0.1"], "--share-noise must be >= 0"),
+        (["--share-nets", "actor", "actor"], "--share-nets takes distinct names"),
+    ],
+)
 def test_sharing_bad_input(args, message, tmp_path):
     out = tmp_path / "runs"
     assert_one_line_error(run_in_process("maddpg_ps.py", *args, output_dir=out), message)
@@ -121,12 +186,23 @@ def test_resumed_run_with_more_episodes_keeps_its_schedule(tmp_path):
 def test_resume_takes_flags_that_mean_the_checkpoints_values(tmp_path):
     """--ps-classes agent on a simple_spread run made with the default (every class), and
     --share-nets in another order, say what the run has: a resume accepts them."""
-    made = run("maddpg_ps.py", "--env", "simple_spread", *SHORT, "--total-episodes", "10", "--save-model",
-               output_dir=tmp_path)
+    made = run("maddpg_ps.py", "--env", "simple_spread", *SHORT, "--total-episodes", "10", "--save-model", output_dir=tmp_path)
     assert made.returncode == 0, made.stderr
     checkpoint = os.path.join(only_run_dir(tmp_path), "checkpoint.pt")
-    resumed = run("maddpg_ps.py", "--resume", checkpoint, "--total-episodes", "12", "--ps-classes", "agent",
-                  "--share-nets", "target_critic", "critic", "target_actor", "actor")
+    resumed = run(
+        "maddpg_ps.py",
+        "--resume",
+        checkpoint,
+        "--total-episodes",
+        "12",
+        "--ps-classes",
+        "agent",
+        "--share-nets",
+        "target_critic",
+        "critic",
+        "target_actor",
+        "actor",
+    )
     assert resumed.returncode == 0, resumed.stderr
     refused = run("maddpg_ps.py", "--resume", checkpoint, "--total-episodes", "14", "--share-nets", "actor")
     assert refused.returncode == 2

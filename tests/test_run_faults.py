@@ -19,9 +19,25 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_a_second_process_on_a_running_run_is_refused(script, tmp_path):
-    first = subprocess.Popen([sys.executable, os.path.join(ROOT, script), "--env", "simple_spread", "--total-episodes",
-                              "5000", "--checkpoint-every", "5", "--output-dir", str(tmp_path)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    first = subprocess.Popen(
+        [
+            sys.executable,
+            os.path.join(ROOT, script),
+            "--env",
+            "simple_spread",
+            "--total-episodes",
+            "5000",
+            "--checkpoint-every",
+            "5",
+            "--output-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     try:
         deadline = time.time() + 120
         while not glob.glob(os.path.join(str(tmp_path), "*", "checkpoint.pt")) and time.time() < deadline:
@@ -36,8 +52,13 @@ def test_a_second_process_on_a_running_run_is_refused(script, tmp_path):
         first.send_signal(signal.SIGINT)
         first.communicate(timeout=60)
     assert first.returncode == 130
-    resumed = run(script, "--resume", checkpoint, "--total-episodes", str(json.load(open(
-        os.path.join(os.path.dirname(checkpoint), "summary.json")))["episodes"] + 1))
+    resumed = run(
+        script,
+        "--resume",
+        checkpoint,
+        "--total-episodes",
+        str(json.load(open(os.path.join(os.path.dirname(checkpoint), "summary.json")))["episodes"] + 1),
+    )
     assert resumed.returncode == 0, resumed.stderr  # the lock went with its process
 
 
@@ -57,7 +78,9 @@ def test_a_resume_takes_the_runs_lock_before_it_reads_the_checkpoint(script, tmp
         lock.flush()
         second = run(script, "--resume", str(run_dir / "checkpoint.pt"))
     assert second.returncode == 2
-    assert second.stderr.startswith(f"error: {str(run_dir)!r} is being run by another process (pid {os.getpid()}, "), second.stderr
+    assert second.stderr.startswith(f"error: {str(run_dir)!r} is being run by another process (pid {os.getpid()}, "), (
+        second.stderr
+    )
     assert second.stderr.count("\n") == 1 and sorted(os.listdir(run_dir)) == ["checkpoint.pt", "run.lock"]
 
 
@@ -82,8 +105,17 @@ TIMING = ("charts/SPS", "charts/policy_evolution_seconds", "charts/sharing_secon
 def test_a_resumed_run_logs_the_scalars_of_an_uninterrupted_one(script, tmp_path):
     # MADDPG-PS on the constant schedule: the linear one moves over the episodes a run starts with
     constant = ["--share-schedule", "constant"] if script == "maddpg_ps.py" else []
-    flags = ["--env", "simple_spread", *SHORT, *constant, "--log-every", "130", "--checkpoint-buffer",
-             "--checkpoint-every", "7"]
+    flags = [
+        "--env",
+        "simple_spread",
+        *SHORT,
+        *constant,
+        "--log-every",
+        "130",
+        "--checkpoint-buffer",
+        "--checkpoint-every",
+        "7",
+    ]
     whole = run(script, *flags, output_dir=tmp_path / "whole")
     half = run(script, *flags[:-2], "--checkpoint-every", "7", "--total-episodes", "11", output_dir=tmp_path / "half")
     assert whole.returncode == 0 and half.returncode == 0, whole.stderr + half.stderr
@@ -120,6 +152,9 @@ def test_a_buffer_larger_than_the_machine_is_one_line(script, tmp_path):
     result = run_in_process(script, "--env", "simple_spread", "--buffer-size", "1000000000", output_dir=tmp_path)
     assert result.returncode == 2
     line = result.stderr.strip()
-    assert line.startswith("error: --buffer-size 1000000000 needs 473.1 GiB (508 bytes per transition), more than this "
-                           "machine's") and " fits in 80% of it" in line and "\n" not in line
+    assert (
+        line.startswith("error: --buffer-size 1000000000 needs 473.1 GiB (508 bytes per transition), more than this machine's")
+        and " fits in 80% of it" in line
+        and "\n" not in line
+    )
     assert not os.listdir(tmp_path)

@@ -33,22 +33,29 @@ def test_timed_run_reports_its_env_seconds_within_its_wall_time():
     # the env's own time is part of the run's
     assert timed["policy_evolutions"] == plain["policy_evolutions"] == 1
     assert 0 < timed["env_seconds"] < timed["wall_seconds"] - timed["policy_evolution_seconds"]
-    assert timed["peak_rss_bytes"] > 100 * 2 ** 20  # torch alone is more than 100 MB resident
+    assert timed["peak_rss_bytes"] > 100 * 2**20  # torch alone is more than 100 MB resident
 
 
 @pytest.mark.unit
 def test_timing_rounds_alternate_and_ratios_stay_within_a_round():
     import timing
 
-    assert list(timing.alternating_rounds(["a", "b", "c"], 3)) == [(0, ["a", "b", "c"]), (1, ["c", "b", "a"]),
-                                                                   (2, ["a", "b", "c"])]
+    assert list(timing.alternating_rounds(["a", "b", "c"], 3)) == [
+        (0, ["a", "b", "c"]),
+        (1, ["c", "b", "a"]),
+        (2, ["a", "b", "c"]),
+    ]
     # round by round: 2/1, 6/3, 4/4; their median and range (not a ratio of medians: 4/3)
     assert timing.ratios([2.0, 6.0, 4.0], [1.0, 3.0, 4.0]) == [2.0, 2.0, 1.0]
     assert timing.median_range([2.0, 2.0, 1.0]) == {"median": 2.0, "low": 1.0, "high": 2.0}
     with pytest.raises(ValueError, match="not one per round"):
         timing.ratios([1.0, 2.0], [1.0])
     assert timing.one_thread_env({"PATH": "/bin", "OMP_NUM_THREADS": "8"}) == {
-        "PATH": "/bin", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+        "PATH": "/bin",
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+    }
 
 
 @pytest.mark.unit

@@ -25,8 +25,7 @@ def test_sweep_runs_skips_and_collects(tmp_path):
     assert "2 runs, 2 already finished, 0 to run" in second.stdout
     listing = subprocess.run([*SWEEP, "list", *tiny], capture_output=True, text=True, env=env, timeout=60)
     assert listing.stdout.count("finished") == 2
-    collect = subprocess.run([*SWEEP, "collect", *tiny, "--block", "5"], capture_output=True, text=True, env=env,
-                             timeout=120)
+    collect = subprocess.run([*SWEEP, "collect", *tiny, "--block", "5"], capture_output=True, text=True, env=env, timeout=120)
     assert collect.returncode == 0, collect.stderr
     with open(tmp_path / "results" / "runs.csv") as f:
         runs = list(csv.DictReader(f))
@@ -86,18 +85,37 @@ def test_stats_time_n_and_ablation_tables():
     rows = []
     for n in (2, 4, 8):  # MADDPG's policy evolution as N^2, MADDPG-PS's as N
         for label, pe in (("MADDPG", 0.5 * n * n), ("MADDPG-PS", 0.5 * n)):
-            rows.append({"experiment": "time_n", "label": label, "n_agents": str(n), "episodes": "1000",
-                         "policy_evolution_seconds": str(pe), "seconds_per_1000_episodes": str(10 + pe)})
+            rows.append(
+                {
+                    "experiment": "time_n",
+                    "label": label,
+                    "n_agents": str(n),
+                    "episodes": "1000",
+                    "policy_evolution_seconds": str(pe),
+                    "seconds_per_1000_episodes": str(10 + pe),
+                }
+            )
     text = "\n".join(stats.time_n_lines(rows))
     assert "MADDPG: policy evolution grows as N^2.00" in text and "MADDPG-PS: policy evolution grows as N^1.00" in text
     assert "| 4 | 8.0 | 2.0 | 0.25 (0.25) |" in text
 
-    runs = [{"experiment": "ablation", "label": label, "episodes": "2000", "final_return_agent": str(value)}
-            for label, values in (("MADDPG-PS defaults", (-10, -11, -12)), ("MADDPG-PS --alpha 1.0", (-12, -13, -14)))
-            for value in values]
-    curves = [{"experiment": "fig4_spread", "label": "MADDPG", "class": "agent", "seed": str(seed),
-               "episode": str(end), "return": str(-9.0 if end > 1000 else -30.0)}
-              for seed in (1, 2) for end in range(100, 3001, 100)]
+    runs = [
+        {"experiment": "ablation", "label": label, "episodes": "2000", "final_return_agent": str(value)}
+        for label, values in (("MADDPG-PS defaults", (-10, -11, -12)), ("MADDPG-PS --alpha 1.0", (-12, -13, -14)))
+        for value in values
+    ]
+    curves = [
+        {
+            "experiment": "fig4_spread",
+            "label": "MADDPG",
+            "class": "agent",
+            "seed": str(seed),
+            "episode": str(end),
+            "return": str(-9.0 if end > 1000 else -30.0),
+        }
+        for seed in (1, 2)
+        for end in range(100, 3001, 100)
+    ]
     text = "\n".join(stats.ablation_lines(runs, curves))
     assert "episodes 1001-2000" in text
     assert "| MADDPG (fig4_spread runs, same episodes) | 2 | -9.00 +/- 0.00 |" in text
@@ -119,7 +137,7 @@ def test_time_to_target_by_hand():
     assert stats.time_to_target(blocks, elapsed, 9.5, 3) is None
     mean, low, high = stats.mean_interval([1.0, 2.0, 3.0])
     # t(0.975; 2) = 4.303 from the tables, the standard error 1 / sqrt(3)
-    assert mean == 2.0 and abs(high - mean - 4.303 / 3 ** 0.5) < 1e-3 and abs((low + high) / 2 - 2.0) < 1e-12
+    assert mean == 2.0 and abs(high - mean - 4.303 / 3**0.5) < 1e-3 and abs((low + high) / 2 - 2.0) < 1e-12
 
 
 @pytest.mark.slow
@@ -133,10 +151,26 @@ def test_collect_keeps_other_runs_and_replaces_the_same_seed(tmp_path):
     with open(results / "runs.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
-        writer.writerow({"experiment": "fig4_tag", "label": "MADDPG", "script": "maddpg.py", "run_id": "elsewhere",
-                         "seed": "1", "final_return_agent": "-1"})
-        writer.writerow({"experiment": "fig4_spread", "label": "MADDPG", "script": "maddpg.py", "run_id": "old_budget",
-                         "seed": "1", "final_return_agent": "-2"})
+        writer.writerow(
+            {
+                "experiment": "fig4_tag",
+                "label": "MADDPG",
+                "script": "maddpg.py",
+                "run_id": "elsewhere",
+                "seed": "1",
+                "final_return_agent": "-1",
+            }
+        )
+        writer.writerow(
+            {
+                "experiment": "fig4_spread",
+                "label": "MADDPG",
+                "script": "maddpg.py",
+                "run_id": "old_budget",
+                "seed": "1",
+                "final_return_agent": "-2",
+            }
+        )
     tiny = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001"]
     assert subprocess.run([*SWEEP, "run", *tiny], capture_output=True, text=True, env=env, timeout=300).returncode == 0
     assert subprocess.run([*SWEEP, "collect", *tiny], capture_output=True, text=True, env=env, timeout=120).returncode == 0
@@ -185,8 +219,10 @@ def test_an_experiment_not_measured_is_estimated_from_the_same_script_on_the_sam
     import sweep
 
     timings = tmp_path / "runs.csv"
-    timings.write_text("experiment,label,n_agents,env,seconds_per_1000_episodes\n"
-                       "old,MADDPG-PS,3,simple_spread,20.0\nold,MADDPG-PS,3,simple_spread,40.0\nold,MADDPG,3,simple_spread,90\n")
+    timings.write_text(
+        "experiment,label,n_agents,env,seconds_per_1000_episodes\n"
+        "old,MADDPG-PS,3,simple_spread,20.0\nold,MADDPG-PS,3,simple_spread,40.0\nold,MADDPG,3,simple_spread,90\n"
+    )
     spread3 = ("--env", "simple_spread", "--n-agents", "3")
     new = sweep.Run("new", "maddpg_ps.py", spread3, (), 1, 10000, "MADDPG-PS both", {"n_agents": 3})
     other_env = sweep.Run("new", "maddpg_ps.py", ("--env", "simple_tag"), (), 1, 10000, "MADDPG-PS both", {"n_agents": 3})
@@ -198,7 +234,8 @@ def test_an_experiment_not_measured_is_estimated_from_the_same_script_on_the_sam
     assert sweep.todo_estimate([new], str(timings)).startswith("under 0.1 core-hours to run, from the timings in")
     # nothing known: says so, rather than "under 0.1 core-hours"
     assert sweep.todo_estimate([other_env], str(timings)) == (
-        "no estimate of the time: none of the 1 runs has a timing in benchmarks/results/runs.csv")
+        "no estimate of the time: none of the 1 runs has a timing in benchmarks/results/runs.csv"
+    )
 
 
 @pytest.mark.unit
@@ -217,10 +254,10 @@ def test_a_collected_run_counts_as_done_only_with_skip_collected(tmp_path):
     assert f"collected  {runs[0].run_id}" in listing.stdout and f"new        {runs[1].run_id}" in listing.stdout
     # with both collected, the flag leaves nothing to run; without it both would run (a reproduction
     # on a new machine reruns what the repository holds)
-    (tmp_path / "results" / "runs.csv").write_text("experiment,label,run_id\n" + "".join(
-        f"fig4_spread,{run.label},{run.run_id}\n" for run in runs))
-    skipped = subprocess.run([*SWEEP, "run", *tiny, "--skip-collected"], capture_output=True, text=True, env=env,
-                             timeout=60)
+    (tmp_path / "results" / "runs.csv").write_text(
+        "experiment,label,run_id\n" + "".join(f"fig4_spread,{run.label},{run.run_id}\n" for run in runs)
+    )
+    skipped = subprocess.run([*SWEEP, "run", *tiny, "--skip-collected"], capture_output=True, text=True, env=env, timeout=60)
     assert skipped.returncode == 0, skipped.stderr
     assert "2 runs, 0 already finished, 2 already in " in skipped.stdout and ", 0 to run" in skipped.stdout
     assert not (tmp_path / "sweeps" / "runs" / runs[0].run_id).exists()
@@ -292,7 +329,8 @@ def test_every_reading_names_runs_the_matrix_defines_and_the_figures_draw_the_sa
         curves = plots.reading_runs(key)
         assert [(experiment, label) for experiment, label, *_ in curves] == [
             (readings["--share-optimizer-state"][2], "MADDPG"),
-            *[readings[name][:2] for name in stats.READING_NAMES]]
+            *[readings[name][:2] for name in stats.READING_NAMES],
+        ]
 
 
 @pytest.mark.unit
@@ -303,8 +341,16 @@ def test_long_run_critic_loss_by_hand(tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import stats
 
-    rows = [{"run_id": f"r{seed}", "experiment": "remedy_spread60k_team", "label": "MADDPG-PS", "seed": str(seed),
-             "final_return_agent": str(-150.0 + seed * 3)} for seed in (1, 2)]
+    rows = [
+        {
+            "run_id": f"r{seed}",
+            "experiment": "remedy_spread60k_team",
+            "label": "MADDPG-PS",
+            "seed": str(seed),
+            "final_return_agent": str(-150.0 + seed * 3),
+        }
+        for seed in (1, 2)
+    ]
     path = tmp_path / "scalars.csv.gz"
     with gzip.open(path, "wt") as f:
         f.write("run_id,tag,step,value\n")
@@ -349,7 +395,9 @@ def test_the_second_rule_by_hand():
     differences[(conditions[7], optstate)] = cell(-1.0, -1.5, -0.2)
     assert stats.second_rule(differences)[0] == both
     # a tie in the count and the mean goes to today's default
-    differences = {(condition, reading): cell(+0.5, -0.5, +1.5) for condition in conditions for reading in (both, auto, optstate)}
+    differences = {
+        (condition, reading): cell(+0.5, -0.5, +1.5) for condition in conditions for reading in (both, auto, optstate)
+    }
     assert stats.second_rule(differences)[0] == stats.SECOND_RULE_DEFAULT == both
     # provisional while a 60000-episode cell has fewer than six seeds; no winner while one is missing
     differences[(conditions[7], auto)] = cell(+1.0, -0.5, +2.5, seeds=2)
@@ -364,10 +412,9 @@ def test_the_second_rules_cells_name_runs_of_their_reading():
     """Every cell of the second rule names runs the matrix defines, and I9's cell names the runs whose
     critic slots are what --critic-slots auto gives in that condition's scenario and reward."""
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import maddpg_ps
     import stats
     import sweep
-
-    import maddpg_ps
 
     runs_by_name = {(name, run.label): run for name, runs in sweep.experiments([1], 1.0).items() for run in runs}
     for key, condition, class_name, (env_id, reward), runs in stats.SECOND_RULE_CONDITIONS:
@@ -380,6 +427,9 @@ def test_the_second_rules_cells_name_runs_of_their_reading():
             assert "--share-optimizer-state" in words and "--no-share-optimizer-state" not in words, (condition, reading)
             assert words[words.index("--env") + 1] == env_id and ("team" in words) == (reward == "team"), condition
             slots = words[len(words) - 1 - words[::-1].index("--critic-slots") + 1]
-            expected = {"both": "aligned", "--share-optimizer-state": "sender",
-                        "--critic-slots auto": maddpg_ps.class_critic_slots("auto", env_id, reward, class_name)}[reading]
+            expected = {
+                "both": "aligned",
+                "--share-optimizer-state": "sender",
+                "--critic-slots auto": maddpg_ps.class_critic_slots("auto", env_id, reward, class_name),
+            }[reading]
             assert slots == expected, (condition, reading, slots)

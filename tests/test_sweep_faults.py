@@ -21,18 +21,22 @@ SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 TINY = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001", "--checkpoint-every", "4"]  # 10 episodes
 # 1200 episodes: long enough (learning from episode 1024) to be stopped while running
 LONG = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.12", "--checkpoint-every", "100"]
-IDS = ["fig4_spread_maddpg_env_simple_spread_nagents_3_ep{}_s1",
-       "fig4_spread_ps_env_simple_spread_nagents_3_shareevery_100_alpha_0.95_ep{}_s1"]
+IDS = [
+    "fig4_spread_maddpg_env_simple_spread_nagents_3_ep{}_s1",
+    "fig4_spread_ps_env_simple_spread_nagents_3_shareevery_100_alpha_0.95_ep{}_s1",
+]
 
 
 def sweep(root, *args, timeout=300) -> subprocess.CompletedProcess:
-    return subprocess.run([*SWEEP, *args], capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(root)},
-                          timeout=timeout)
+    return subprocess.run(
+        [*SWEEP, *args], capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(root)}, timeout=timeout
+    )
 
 
 def start(root, *args) -> subprocess.Popen:
-    return subprocess.Popen([*SWEEP, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**ENV, "SWEEP_ROOT": str(root)})
+    return subprocess.Popen(
+        [*SWEEP, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**ENV, "SWEEP_ROOT": str(root)}
+    )
 
 
 def runs_dir(root) -> str:
@@ -132,8 +136,9 @@ def test_two_sweeps_on_one_folder_run_each_run_once(tmp_path):
     first.send_signal(signal.SIGINT)
     first.communicate(timeout=60)
     # one folder per run, no stray one beside it, and one start per log
-    assert sorted(d for d in os.listdir(runs_dir(tmp_path)) if os.path.isdir(os.path.join(runs_dir(tmp_path), d))) \
-        == sorted(run_id.format(1200) for run_id in IDS)
+    assert sorted(d for d in os.listdir(runs_dir(tmp_path)) if os.path.isdir(os.path.join(runs_dir(tmp_path), d))) == sorted(
+        run_id.format(1200) for run_id in IDS
+    )
     for run_id in IDS:
         with open(os.path.join(runs_dir(tmp_path), run_id.format(1200) + ".log")) as f:
             assert f.read().count("run directory") == 1
@@ -161,14 +166,17 @@ def test_collect_says_what_it_found(finished_tiny, tmp_path):
     assert both.returncode == 0 and "2 finished and collected, 0 not finished, 0 damaged" in both.stdout
 
 
-@pytest.mark.parametrize("damage, message", [
-    (("summary.json", ""), "summary.json is not valid JSON"),
-    (("summary.json", '{"status": "fini'), "summary.json is not valid JSON"),
-    (("returns.csv", None), "returns.csv cannot be read"),
-    (("returns.csv", ""), "returns.csv is empty"),
-    (("returns.csv", "cut mid-line"), "returns.csv has a row cut short"),
-    (("returns.csv", "cut at a line"), "returns.csv holds 5 episodes where summary.json says 10"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (("summary.json", ""), "summary.json is not valid JSON"),
+        (("summary.json", '{"status": "fini'), "summary.json is not valid JSON"),
+        (("returns.csv", None), "returns.csv cannot be read"),
+        (("returns.csv", ""), "returns.csv is empty"),
+        (("returns.csv", "cut mid-line"), "returns.csv has a row cut short"),
+        (("returns.csv", "cut at a line"), "returns.csv holds 5 episodes where summary.json says 10"),
+    ],
+)
 def test_collect_reports_a_damaged_run_and_collects_the_other(finished_tiny, tmp_path, damage, message):
     root = copy_of(finished_tiny, tmp_path)
     name, content = damage
@@ -192,8 +200,9 @@ def test_collect_reports_a_damaged_run_and_collects_the_other(finished_tiny, tmp
 
 def test_scalars_repeated_by_a_resume_are_collected_once(tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    import sweep as sweep_module
     from torch.utils.tensorboard import SummaryWriter
+
+    import sweep as sweep_module
 
     run = sweep_module.Run("e", "maddpg.py", (), (), 1, 10, "MADDPG")
     run_dir = tmp_path / "run"
@@ -232,6 +241,7 @@ def test_a_folder_that_cannot_be_renamed_is_one_line(finished_tiny, tmp_path, mo
 
 def test_list_into_a_closed_pipe_ends_quietly(finished_tiny):
     command = f"{sys.executable} {os.path.join(ROOT, 'benchmarks', 'sweep.py')} list --all | head -1"
-    result = subprocess.run(command, shell=True, capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(finished_tiny)},
-                            timeout=60)
+    result = subprocess.run(
+        command, shell=True, capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(finished_tiny)}, timeout=60
+    )
     assert result.returncode == 0 and "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr

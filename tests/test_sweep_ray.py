@@ -21,8 +21,9 @@ SWEEP = [sys.executable, os.path.join(ROOT, "benchmarks", "sweep.py")]
 # a mark, not importorskip in the test: the reference fixture (the local runs) is then not run for
 # nothing, and Ray is not imported into the test process (it puts its own packages on sys.path)
 pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them all: never two local Rays at once
-skip_without_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
-                                      reason="Ray is not installed: pip install -r requirements-cluster.txt")
+skip_without_ray = pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="Ray is not installed: pip install -r requirements-cluster.txt"
+)
 
 
 def needs_ray(test):
@@ -36,8 +37,7 @@ SMALL = ["--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.11", "--c
 MADDPG_ID = "fig4_spread_maddpg_env_simple_spread_nagents_3_ep1100_s1"
 PS_ID = "fig4_spread_ps_env_simple_spread_nagents_3_shareevery_100_alpha_0.95_ep1100_s1"
 # what differs between two runs of the same seed: the clock, and where and how each was started
-NOT_COMPARED = {"wall_seconds", "seconds_per_1000_episodes", "policy_evolution_seconds", "sharing_seconds", "run_name",
-                "args"}
+NOT_COMPARED = {"wall_seconds", "seconds_per_1000_episodes", "policy_evolution_seconds", "sharing_seconds", "run_name", "args"}
 
 
 def sweep_env(root):
@@ -52,7 +52,7 @@ def outcome(root, run_id):
     with open(os.path.join(run_dir, "returns.csv")) as f:
         rows = [row for row in csv.reader(f)]
     elapsed = rows[0].index("elapsed_seconds")
-    return {k: v for k, v in summary.items() if k not in NOT_COMPARED}, [r[:elapsed] + r[elapsed + 1:] for r in rows]
+    return {k: v for k, v in summary.items() if k not in NOT_COMPARED}, [r[:elapsed] + r[elapsed + 1 :] for r in rows]
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +67,13 @@ def local_sweep(tmp_path_factory):
 @needs_ray
 @pytest.mark.slow
 def test_ray_backend_gives_the_local_backends_runs(tmp_path, local_sweep):
-    result = subprocess.run([*SWEEP, "run", *SMALL, "--backend", "ray", "--jobs", "2"], capture_output=True, text=True,
-                            env=sweep_env(tmp_path), timeout=300)
+    result = subprocess.run(
+        [*SWEEP, "run", *SMALL, "--backend", "ray", "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        env=sweep_env(tmp_path),
+        timeout=300,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "2 runs, 0 already finished, 2 to run, on Ray: 2 CPUs on 1 node" in result.stdout
     assert "[2/2]" in result.stdout and "done 2, running 0, failed 0, pending 0" in result.stdout
@@ -80,8 +85,9 @@ def test_ray_backend_gives_the_local_backends_runs(tmp_path, local_sweep):
         assert ray_summary == local_summary and ray_returns == local_returns, run_id
     # the token that told the workers they see this folder is gone with the driver
     assert not glob.glob(str(tmp_path / "sweeps" / "runs" / ".ray-*"))
-    again = subprocess.run([*SWEEP, "run", *SMALL, "--backend", "ray"], capture_output=True, text=True,
-                           env=sweep_env(tmp_path), timeout=300)
+    again = subprocess.run(
+        [*SWEEP, "run", *SMALL, "--backend", "ray"], capture_output=True, text=True, env=sweep_env(tmp_path), timeout=300
+    )
     assert "2 runs, 2 already finished, 0 to run" in again.stdout
 
 
@@ -119,9 +125,15 @@ def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_pat
     command = [*SWEEP, "run", *SMALL, "--backend", "ray"]
     # its own process group, as a terminal's foreground job, and Ctrl-C's default action even where
     # the tests run with SIGINT ignored (a background CI job)
-    driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              env=sweep_env(tmp_path), start_new_session=True,
-                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    driver = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=sweep_env(tmp_path),
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     child = None
     killed = {}
     try:
@@ -142,8 +154,9 @@ def test_killed_task_resumes_and_ctrl_c_is_continued_by_the_same_command(tmp_pat
         # time), resumes it there and writes a checkpoint of its own
         for run_id, when in killed.items():
             resumed = runs / run_id / "checkpoint.pt"
-            wait_until(lambda: os.path.exists(resumed) and os.path.getmtime(resumed) > when,
-                       what=f"{run_id}'s retry's own checkpoint")
+            wait_until(
+                lambda: os.path.exists(resumed) and os.path.getmtime(resumed) > when, what=f"{run_id}'s retry's own checkpoint"
+            )
         os.killpg(driver.pid, signal.SIGINT)
         stdout, _ = driver.communicate(timeout=120)
     finally:
@@ -182,10 +195,18 @@ def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatc
     driver_dir = str(tmp_path / "driver" / "sweeps" / "runs")
     monkeypatch.setattr(sweep, "SWEEP_DIR", driver_dir)
     run = sweep.experiments([1], 0.001)["fig4_spread"][0]  # MADDPG, 10 episodes
-    job = {"run": {name: getattr(run, name) for name in ("experiment", "script", "env_args", "extra", "seed",
-                                                         "episodes", "label", "tags")},
-           "checkpoint_every": 4, "numerics": "portable", "sweep_dir": driver_dir, "token": ".ray-not-here",
-           "node_dir": str(tmp_path / "node"), "board": None}
+    job = {
+        "run": {
+            name: getattr(run, name)
+            for name in ("experiment", "script", "env_args", "extra", "seed", "episodes", "label", "tags")
+        },
+        "checkpoint_every": 4,
+        "numerics": "portable",
+        "sweep_dir": driver_dir,
+        "token": ".ray-not-here",
+        "node_dir": str(tmp_path / "node"),
+        "board": None,
+    }
     result = sweep.ray_task(job)
     node_runs = sweep.SWEEP_DIR  # the task's folder on its node
     assert node_runs.startswith(str(tmp_path / "node")) and result["shared"] is False and result["code"] == 0
@@ -196,9 +217,13 @@ def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatc
     assert sweep.status(run) == "finished" and os.path.exists(os.path.join(driver_dir, f"{run.run_id}.log"))
     assert glob.glob(os.path.join(driver_dir, run.run_id, "events.out.tfevents.*"))
     assert not os.path.exists(os.path.join(driver_dir, run.run_id, "checkpoint.pt"))
-    collect = subprocess.run([*SWEEP, "collect", "--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001",
-                              "--scalars"], capture_output=True, text=True, env=sweep_env(tmp_path / "driver"),
-                             timeout=120)
+    collect = subprocess.run(
+        [*SWEEP, "collect", "--experiments", "fig4_spread", "--seeds", "1", "--scale", "0.001", "--scalars"],
+        capture_output=True,
+        text=True,
+        env=sweep_env(tmp_path / "driver"),
+        timeout=120,
+    )
     assert collect.returncode == 0, collect.stderr
     with open(tmp_path / "driver" / "results" / "runs.csv") as f:
         assert [r["run_id"] for r in csv.DictReader(f)] == [run.run_id]
@@ -207,9 +232,11 @@ def test_a_node_without_the_sweep_folder_sends_the_run_back(tmp_path, monkeypatc
 @pytest.mark.unit
 def test_backend_ray_without_ray_is_one_line():
     # `import ray` fails as where it is not installed
-    code = ("import runpy, sys; sys.modules['ray'] = None; sys.argv = ['sweep.py', 'run', '--backend', 'ray', "
-            f"'--experiments', 'fig4_spread']; runpy.run_path({os.path.join(ROOT, 'benchmarks', 'sweep.py')!r}, "
-            "run_name='__main__')")
+    code = (
+        "import runpy, sys; sys.modules['ray'] = None; sys.argv = ['sweep.py', 'run', '--backend', 'ray', "
+        f"'--experiments', 'fig4_spread']; runpy.run_path({os.path.join(ROOT, 'benchmarks', 'sweep.py')!r}, "
+        "run_name='__main__')"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60)
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr == "error: --backend ray needs Ray: pip install -r requirements-cluster.txt\n"
@@ -218,8 +245,9 @@ def test_backend_ray_without_ray_is_one_line():
 @pytest.mark.parametrize("flag", [["--address", "auto"], ["--node-dir", "/tmp"]])
 @pytest.mark.unit
 def test_ray_flags_without_backend_ray_are_refused(flag):
-    result = subprocess.run([*SWEEP, "run", "--experiments", "fig4_spread", *flag], capture_output=True, text=True,
-                            env=ENV, timeout=60)
+    result = subprocess.run(
+        [*SWEEP, "run", "--experiments", "fig4_spread", *flag], capture_output=True, text=True, env=ENV, timeout=60
+    )
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr.startswith(f"error: {flag[0]} needs --backend ray") and len(result.stderr.splitlines()) == 1
 
@@ -244,8 +272,13 @@ def test_paper_budget_sets_the_papers_episodes_and_seeds_by_hand():
 
 @pytest.mark.slow
 def test_list_paper_budget_prints_the_estimate(tmp_path):
-    result = subprocess.run([*SWEEP, "list", "--experiments", "fig4_spread", "fig4_tag", "--paper-budget"],
-                            capture_output=True, text=True, env=sweep_env(tmp_path), timeout=60)
+    result = subprocess.run(
+        [*SWEEP, "list", "--experiments", "fig4_spread", "fig4_tag", "--paper-budget"],
+        capture_output=True,
+        text=True,
+        env=sweep_env(tmp_path),
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert sum(line.startswith("new ") for line in lines) == 24  # 6 seeds (the paper's), 2 scripts, 2 experiments

@@ -173,7 +173,7 @@ def test_numpy_acting_equals_the_torch_actor(algo):
     obs = np.random.default_rng(0).standard_normal((3, 6)).astype(np.float32)
     out = algo.act_numpy(weights, obs, (5, 4), None)
     for k, actor in enumerate(actors):
-        expected = algo.gumbel_softmax_sample(actor(torch.from_numpy(obs[k:k + 1])), (5, 4), noise=False)
+        expected = algo.gumbel_softmax_sample(actor(torch.from_numpy(obs[k : k + 1])), (5, 4), noise=False)
         assert np.allclose(out[k], expected.detach().numpy()[0], atol=1e-5)
     # with noise: the same formula with the generator's uniforms
     noisy = algo.act_numpy(weights, obs, (5, 4), np.random.default_rng(3))
@@ -210,8 +210,10 @@ def test_buffer_wraps_around_and_keeps_agents_joint(algo):
     copy.load_state_dict(buffer.state_dict())
     assert copy.size == 3 and copy.pos == 2
     # a restored buffer, wrapped around, draws the same rows from the same generator
-    for a, b in zip(buffer.sample(8, np.random.default_rng(1), torch.device("cpu")),
-                    copy.sample(8, np.random.default_rng(1), torch.device("cpu"))):
+    for a, b in zip(
+        buffer.sample(8, np.random.default_rng(1), torch.device("cpu")),
+        copy.sample(8, np.random.default_rng(1), torch.device("cpu")),
+    ):
         assert torch.equal(a, b)
     copy.add(np.full(3, 9), np.full(4, 9), np.zeros(2), np.zeros(3), False)  # overwrites the oldest (2)
     assert sorted(copy.obs[:, 0]) == [3, 4, 9]
@@ -243,10 +245,25 @@ def make_agents(algo, n=3, obs_dim=4, parts=(5,), hidden=8, seed=0):
     critic_opts = [torch.optim.Adam(c.parameters(), lr=1e-2) for c in critics]
     obs_slices = [slice(k * obs_dim, (k + 1) * obs_dim) for k in range(n)]
     action_slices = [slice(k * action_dim, (k + 1) * action_dim) for k in range(n)]
-    batch = (torch.randn(32, n * obs_dim), torch.rand(32, n * action_dim), torch.randn(32, n),
-             torch.randn(32, n * obs_dim), torch.zeros(32, 1))
-    return (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices,
-            [parts] * n, batch)
+    batch = (
+        torch.randn(32, n * obs_dim),
+        torch.rand(32, n * action_dim),
+        torch.randn(32, n),
+        torch.randn(32, n * obs_dim),
+        torch.zeros(32, 1),
+    )
+    return (
+        actors,
+        critics,
+        target_actors,
+        target_critics,
+        actor_opts,
+        critic_opts,
+        obs_slices,
+        action_slices,
+        [parts] * n,
+        batch,
+    )
 
 
 def flat(module):
@@ -254,15 +271,31 @@ def flat(module):
 
 
 def test_update_agent_changes_only_agent_i(algo):
-    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts,
-     batch) = make_agents(algo)
-    before = {kind: [flat(m) for m in nets] for kind, nets in
-              {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
-    agents = algo.Agents(actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices,
-                         action_slices, parts)
+    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts, batch) = (
+        make_agents(algo)
+    )
+    before = {
+        kind: [flat(m) for m in nets]
+        for kind, nets in {
+            "actor": actors,
+            "critic": critics,
+            "target_actor": target_actors,
+            "target_critic": target_critics,
+        }.items()
+    }
+    agents = algo.Agents(
+        actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts
+    )
     algo.update_agent(1, batch, agents, algo.Args())
-    after = {kind: [flat(m) for m in nets] for kind, nets in
-             {"actor": actors, "critic": critics, "target_actor": target_actors, "target_critic": target_critics}.items()}
+    after = {
+        kind: [flat(m) for m in nets]
+        for kind, nets in {
+            "actor": actors,
+            "critic": critics,
+            "target_actor": target_actors,
+            "target_critic": target_critics,
+        }.items()
+    }
     for kind in before:
         for k in range(3):
             changed = not torch.equal(before[kind][k], after[kind][k])
@@ -274,16 +307,22 @@ def test_update_agent_changes_only_agent_i(algo):
 
 def test_update_agent_critic_step_matches_a_hand_built_target(algo):
     """One critic step from the update equals one Adam step on mean((Q - y)^2) with y built by hand."""
-    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts,
-     batch) = make_agents(algo, n=2)
+    (actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts, batch) = (
+        make_agents(algo, n=2)
+    )
     obs, actions, rewards, next_obs, terminated = batch
     reference = [type(c)(8, 10, 8) for c in critics]
     reference[0].load_state_dict(critics[0].state_dict())
     reference_opt = torch.optim.Adam(reference[0].parameters(), lr=1e-2)
     rng_state = torch.get_rng_state()
     with torch.no_grad():
-        next_actions = torch.cat([torch.softmax(target_actors[k](next_obs[:, obs_slices[k]])
-                                                - torch.log(-torch.log(torch.rand(32, 5))), -1) for k in range(2)], -1)
+        next_actions = torch.cat(
+            [
+                torch.softmax(target_actors[k](next_obs[:, obs_slices[k]]) - torch.log(-torch.log(torch.rand(32, 5))), -1)
+                for k in range(2)
+            ],
+            -1,
+        )
         y = rewards[:, :1] + 0.95 * target_critics[0](next_obs, next_actions)
     loss = ((reference[0](obs, actions) - y) ** 2).mean()
     reference_opt.zero_grad()
@@ -292,8 +331,9 @@ def test_update_agent_critic_step_matches_a_hand_built_target(algo):
         p.grad.mul_(0.5 / max(p.grad.norm().item(), 0.5))
     reference_opt.step()
     torch.set_rng_state(rng_state)
-    agents = algo.Agents(actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices,
-                         action_slices, parts)
+    agents = algo.Agents(
+        actors, critics, target_actors, target_critics, actor_opts, critic_opts, obs_slices, action_slices, parts
+    )
     qf_loss, _, _ = algo.update_agent(0, batch, agents, algo.Args())
     assert qf_loss == pytest.approx(loss.item(), rel=1e-5)
     assert torch.allclose(flat(critics[0]), flat(reference[0]), atol=1e-6)
@@ -306,8 +346,12 @@ def test_update_agent_critic_step_matches_a_hand_built_target(algo):
 def test_agent_id_features_are_one_hots_within_each_class(algo):
     features = algo.agent_id_features({"adversary": [0, 1, 2], "agent": [3]}, 4)
     assert [f.tolist() for f in features] == [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1]]
-    obs = {"adversary_0": np.array([5.0, 6.0], np.float32), "adversary_1": np.array([7.0, 8.0], np.float32),
-           "adversary_2": np.array([9.0, 9.5], np.float32), "agent_0": np.array([1.0], np.float32)}
+    obs = {
+        "adversary_0": np.array([5.0, 6.0], np.float32),
+        "adversary_1": np.array([7.0, 8.0], np.float32),
+        "adversary_2": np.array([9.0, 9.5], np.float32),
+        "agent_0": np.array([1.0], np.float32),
+    }
     names = list(obs)
     assert algo.joint_observation(obs, names, None).tolist() == [5, 6, 7, 8, 9, 9.5, 1]
     assert algo.joint_observation(obs, names, features).tolist() == [5, 6, 1, 0, 0, 7, 8, 0, 1, 0, 9, 9.5, 0, 0, 1, 1, 1]

@@ -94,9 +94,11 @@ def versions() -> dict[str, str]:
 
 def net_config(hidden: int, layer_norm: bool) -> dict:
     """AgileRL's net_config for 64-unit layers (see the module docstring for the shapes)."""
-    return {"encoder_config": {"hidden_size": [hidden], "layer_norm": layer_norm},
-            "head_config": {"hidden_size": [hidden], "layer_norm": layer_norm},
-            "latent_dim": hidden}
+    return {
+        "encoder_config": {"hidden_size": [hidden], "layer_norm": layer_norm},
+        "head_config": {"hidden_size": [hidden], "layer_norm": layer_norm},
+        "latent_dim": hidden,
+    }
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -106,12 +108,13 @@ def run(args: argparse.Namespace) -> dict:
 
     torch.set_num_threads(args.torch_threads)
     sys.path.insert(0, ROOT)
-    import mpe_utils
     from agilerl.algorithms import MADDPG
     from agilerl.components.data import MultiAgentTransition, transition_to_tensordict
     from agilerl.components.replay_buffer import ReplayBuffer
     from agilerl.components.sampler import Sampler
     from agilerl.vector import PzDummyVecEnv
+
+    import mpe_utils
 
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -158,15 +161,15 @@ def run(args: argparse.Namespace) -> dict:
         next_obs, reward, termination, truncation, info = vec_env.step(action)
         t2 = time.perf_counter()
         transition = transition_to_tensordict(
-            MultiAgentTransition(obs=obs, action=raw_action, reward=reward, next_obs=next_obs, done=termination))
+            MultiAgentTransition(obs=obs, action=raw_action, reward=reward, next_obs=next_obs, done=termination)
+        )
         transition.batch_size = torch.Size([1])
         memory.add(transition)
         if window_start is not None:
             act_seconds += t1 - t0
             step_seconds += t2 - t1
             store_seconds += time.perf_counter() - t2
-        if (idx_step % args.learn_step == 0 and len(memory) >= agent.batch_size
-                and memory.counter > learning_delay):
+        if idx_step % args.learn_step == 0 and len(memory) >= agent.batch_size and memory.counter > learning_delay:
             start = time.perf_counter()
             experiences = sampler.sample(agent.batch_size)
             sampled = time.perf_counter()
@@ -190,25 +193,45 @@ def run(args: argparse.Namespace) -> dict:
     if warmup == 0:
         warmup_seconds = 0.0
     return {
-        "algorithm": "agilerl.MADDPG", "env": args.env, "n_agents": args.n_agents, "env_backend": args.env_backend,
-        "grouped": args.grouped, "networks": "one actor and critic per group" if args.grouped else "per agent",
-        "layer_norm": args.layer_norm, "warmup_episodes": warmup, "episodes": args.episodes,
-        "learning_starts": args.learning_starts, "first_learn_at_env_step": first_learn_step,
-        "window_seconds": window_seconds, "seconds_per_1000_episodes": window_seconds / args.episodes * 1000,
-        "learn_seconds": learn_seconds, "learn_s_per_1000_episodes": learn_seconds / args.episodes * 1000,
-        "sample_seconds": sample_seconds, "learn_calls": learn_calls,
+        "algorithm": "agilerl.MADDPG",
+        "env": args.env,
+        "n_agents": args.n_agents,
+        "env_backend": args.env_backend,
+        "grouped": args.grouped,
+        "networks": "one actor and critic per group" if args.grouped else "per agent",
+        "layer_norm": args.layer_norm,
+        "warmup_episodes": warmup,
+        "episodes": args.episodes,
+        "learning_starts": args.learning_starts,
+        "first_learn_at_env_step": first_learn_step,
+        "window_seconds": window_seconds,
+        "seconds_per_1000_episodes": window_seconds / args.episodes * 1000,
+        "learn_seconds": learn_seconds,
+        "learn_s_per_1000_episodes": learn_seconds / args.episodes * 1000,
+        "sample_seconds": sample_seconds,
+        "learn_calls": learn_calls,
         # the rest of the window, per 1000 episodes: get_action, vec_env.step (PzDummyVecEnv over the
         # env, its auto-reset included), building the transition and adding it to the buffer
         "get_action_s_per_1000_episodes": act_seconds / args.episodes * 1000,
         "vec_env_step_s_per_1000_episodes": step_seconds / args.episodes * 1000,
         "store_s_per_1000_episodes": store_seconds / args.episodes * 1000,
         "learn_ms_per_call": learn_seconds / max(learn_calls, 1) * 1000,
-        "warmup_seconds": warmup_seconds, "env_steps": idx_step,
-        "torch_threads": torch.get_num_threads(), "versions": versions(),
-        "settings": {"batch_size": args.batch_size, "lr_actor": args.lr, "lr_critic": args.lr, "gamma": args.gamma,
-                     "tau": args.tau, "learn_step": args.learn_step, "buffer_size": args.buffer_size,
-                     "net_config": net_config(args.hidden, args.layer_norm), "seed": args.seed,
-                     "max_cycles": args.max_cycles},
+        "warmup_seconds": warmup_seconds,
+        "env_steps": idx_step,
+        "torch_threads": torch.get_num_threads(),
+        "versions": versions(),
+        "settings": {
+            "batch_size": args.batch_size,
+            "lr_actor": args.lr,
+            "lr_critic": args.lr,
+            "gamma": args.gamma,
+            "tau": args.tau,
+            "learn_step": args.learn_step,
+            "buffer_size": args.buffer_size,
+            "net_config": net_config(args.hidden, args.layer_norm),
+            "seed": args.seed,
+            "max_cycles": args.max_cycles,
+        },
     }
 
 
@@ -217,11 +240,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env", default="simple_spread")
     parser.add_argument("--n-agents", type=int, default=3)
     parser.add_argument("--max-cycles", type=int, default=25)
-    parser.add_argument("--env-backend", default="fast", choices=["fast", "pettingzoo"],
-                        help="mpe_utils.make_env backend (maddpg.py's default: fast)")
+    parser.add_argument(
+        "--env-backend",
+        default="fast",
+        choices=["fast", "pettingzoo"],
+        help="mpe_utils.make_env backend (maddpg.py's default: fast)",
+    )
     parser.add_argument("--episodes", type=int, default=1000, help="episodes in the timed window")
-    parser.add_argument("--warmup-episodes", type=int, default=None,
-                        help="untimed episodes first (default: until --learning-starts transitions are stored)")
+    parser.add_argument(
+        "--warmup-episodes",
+        type=int,
+        default=None,
+        help="untimed episodes first (default: until --learning-starts transitions are stored)",
+    )
     parser.add_argument("--learning-starts", type=int, default=25600, help="transitions stored before learning")
     parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--lr", type=float, default=1e-2, help="lr_actor and lr_critic")
@@ -231,8 +262,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--hidden", type=int, default=64)
     parser.add_argument("--layer-norm", action="store_true", help="AgileRL's default LayerNorm in the MLPs")
-    parser.add_argument("--grouped", action="store_true",
-                        help="keep AgileRL's grouping: agents agent_0..agent_N-1 share one actor and one critic")
+    parser.add_argument(
+        "--grouped",
+        action="store_true",
+        help="keep AgileRL's grouping: agents agent_0..agent_N-1 share one actor and one critic",
+    )
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -245,12 +279,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main() -> None:
     result = run(parse_args())
-    print(f"AgileRL MADDPG: {result['seconds_per_1000_episodes']:.2f} s/1000 episodes over {result['episodes']} "
-          f"episodes after {result['warmup_episodes']} warm-up episodes; learn calls "
-          f"{result['learn_s_per_1000_episodes']:.2f} s/1000 episodes ({result['learn_calls']} calls, "
-          f"{result['learn_ms_per_call']:.1f} ms each); get_action {result['get_action_s_per_1000_episodes']:.2f}, "
-          f"vec_env.step {result['vec_env_step_s_per_1000_episodes']:.2f}, transition + buffer add "
-          f"{result['store_s_per_1000_episodes']:.2f}", file=sys.stderr, flush=True)
+    print(
+        f"AgileRL MADDPG: {result['seconds_per_1000_episodes']:.2f} s/1000 episodes over {result['episodes']} "
+        f"episodes after {result['warmup_episodes']} warm-up episodes; learn calls "
+        f"{result['learn_s_per_1000_episodes']:.2f} s/1000 episodes ({result['learn_calls']} calls, "
+        f"{result['learn_ms_per_call']:.1f} ms each); get_action {result['get_action_s_per_1000_episodes']:.2f}, "
+        f"vec_env.step {result['vec_env_step_s_per_1000_episodes']:.2f}, transition + buffer add "
+        f"{result['store_s_per_1000_episodes']:.2f}",
+        file=sys.stderr,
+        flush=True,
+    )
     print(json.dumps(result), flush=True)
 
 

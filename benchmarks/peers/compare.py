@@ -44,8 +44,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-from timing import (alternating_rounds, machine_stamp, median_range, one_thread_env,  # noqa: E402
-                    package_version, ratios)
+from timing import alternating_rounds, machine_stamp, median_range, one_thread_env, package_version, ratios  # noqa: E402
 
 KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped")
 # the AgileRL venv's python: $AGILERL_PYTHON, else the venv benchmarks/peers/README.md makes in the checkout
@@ -54,11 +53,12 @@ AGILERL_PYTHON = os.environ.get("AGILERL_PYTHON") or os.path.join(ROOT, ".venv-a
 
 def run_floor(args: argparse.Namespace) -> dict:
     """speed.py's floor on the chosen backend, run with the project's Python."""
-    code = (f"import sys; sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); import speed; "
-            f"print(speed.floor_seconds({args.env!r}, {args.n_agents}, {args.episodes}, {args.max_cycles}, 0, "
-            f"{args.env_backend!r}))")
-    out = subprocess.run([args.project_python, "-c", code], check=True, capture_output=True, text=True,
-                         env=one_thread_env())
+    code = (
+        f"import sys; sys.path.insert(0, {os.path.join(ROOT, 'benchmarks')!r}); import speed; "
+        f"print(speed.floor_seconds({args.env!r}, {args.n_agents}, {args.episodes}, {args.max_cycles}, 0, "
+        f"{args.env_backend!r}))"
+    )
+    out = subprocess.run([args.project_python, "-c", code], check=True, capture_output=True, text=True, env=one_thread_env())
     seconds = float(out.stdout.strip().splitlines()[-1])
     return {"wall_seconds": seconds, "seconds_per_1000_episodes": seconds / args.episodes * 1000}
 
@@ -75,11 +75,30 @@ def evolutions_between(first_step: int, last_step: int, learning_starts: int, ev
 def run_maddpg(args: argparse.Namespace) -> dict:
     total = args.warmup_episodes + args.episodes
     with tempfile.TemporaryDirectory() as out_dir:
-        command = [args.project_python, os.path.join(ROOT, "maddpg.py"), "--env", args.env,
-                   "--n-agents", str(args.n_agents), "--total-episodes", str(total),
-                   "--learning-starts", str(args.learning_starts), "--max-cycles", str(args.max_cycles),
-                   "--env-backend", args.env_backend, "--torch-threads", "1", "--output-dir", out_dir,
-                   "--print-every", str(total), "--seed", str(args.seed)]
+        command = [
+            args.project_python,
+            os.path.join(ROOT, "maddpg.py"),
+            "--env",
+            args.env,
+            "--n-agents",
+            str(args.n_agents),
+            "--total-episodes",
+            str(total),
+            "--learning-starts",
+            str(args.learning_starts),
+            "--max-cycles",
+            str(args.max_cycles),
+            "--env-backend",
+            args.env_backend,
+            "--torch-threads",
+            "1",
+            "--output-dir",
+            out_dir,
+            "--print-every",
+            str(total),
+            "--seed",
+            str(args.seed),
+        ]
         subprocess.run(command, check=True, capture_output=True, text=True, env=one_thread_env())
         (run,) = os.listdir(out_dir)
         with open(os.path.join(out_dir, run, "summary.json")) as f:
@@ -94,18 +113,42 @@ def run_maddpg(args: argparse.Namespace) -> dict:
     in_window = evolutions_between(first_step, end_steps[total], args.learning_starts, 100)
     # summary.json has the evolutions' total time only: the window's share is the mean per evolution
     evolution = summary["policy_evolution_seconds"] * in_window / max(summary["policy_evolutions"], 1)
-    return {"wall_seconds": window, "seconds_per_1000_episodes": window / args.episodes * 1000,
-            "learn_seconds": evolution, "learn_s_per_1000_episodes": evolution / args.episodes * 1000,
-            "learn_calls": in_window, "whole_run_wall_seconds": summary["wall_seconds"],
-            "policy_evolutions": summary["policy_evolutions"], "torch_version": summary["torch_version"]}
+    return {
+        "wall_seconds": window,
+        "seconds_per_1000_episodes": window / args.episodes * 1000,
+        "learn_seconds": evolution,
+        "learn_s_per_1000_episodes": evolution / args.episodes * 1000,
+        "learn_calls": in_window,
+        "whole_run_wall_seconds": summary["wall_seconds"],
+        "policy_evolutions": summary["policy_evolutions"],
+        "torch_version": summary["torch_version"],
+    }
 
 
 def run_agilerl(args: argparse.Namespace, grouped: bool) -> dict:
-    command = [args.agilerl_python, os.path.join(HERE, "agilerl_maddpg.py"), "--env", args.env,
-               "--n-agents", str(args.n_agents), "--max-cycles", str(args.max_cycles),
-               "--env-backend", args.env_backend, "--episodes", str(args.episodes),
-               "--warmup-episodes", str(args.warmup_episodes), "--learning-starts", str(args.learning_starts),
-               "--seed", str(args.seed), "--torch-threads", "1", *(["--grouped"] if grouped else [])]
+    command = [
+        args.agilerl_python,
+        os.path.join(HERE, "agilerl_maddpg.py"),
+        "--env",
+        args.env,
+        "--n-agents",
+        str(args.n_agents),
+        "--max-cycles",
+        str(args.max_cycles),
+        "--env-backend",
+        args.env_backend,
+        "--episodes",
+        str(args.episodes),
+        "--warmup-episodes",
+        str(args.warmup_episodes),
+        "--learning-starts",
+        str(args.learning_starts),
+        "--seed",
+        str(args.seed),
+        "--torch-threads",
+        "1",
+        *(["--grouped"] if grouped else []),
+    ]
     out = subprocess.run(command, check=True, capture_output=True, text=True, env=one_thread_env())
     result = json.loads(out.stdout.strip().splitlines()[-1])
     result["wall_seconds"] = result["window_seconds"]
@@ -117,19 +160,30 @@ def main() -> None:
     parser.add_argument("--env", default="simple_spread")
     parser.add_argument("--n-agents", type=int, default=3)
     parser.add_argument("--max-cycles", type=int, default=25)
-    parser.add_argument("--env-backend", default="fast", choices=["fast", "pettingzoo"],
-                        help="the env of all three (maddpg.py's default: fast)")
+    parser.add_argument(
+        "--env-backend",
+        default="fast",
+        choices=["fast", "pettingzoo"],
+        help="the env of all three (maddpg.py's default: fast)",
+    )
     parser.add_argument("--episodes", type=int, default=1000, help="timed episodes per run (the window)")
     parser.add_argument("--learning-starts", type=int, default=25600, help="maddpg.py's default, passed to both")
-    parser.add_argument("--warmup-episodes", type=int, default=None,
-                        help="untimed episodes before the window (default: --learning-starts / --max-cycles)")
+    parser.add_argument(
+        "--warmup-episodes",
+        type=int,
+        default=None,
+        help="untimed episodes before the window (default: --learning-starts / --max-cycles)",
+    )
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--kinds", nargs="+", default=["floor", "maddpg", "agilerl"], choices=KINDS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--project-python", default=sys.executable, help="runs the floor and maddpg.py")
-    parser.add_argument("--agilerl-python", default=AGILERL_PYTHON,
-                        help="the AgileRL venv's python (benchmarks/peers/requirements.txt; default: $AGILERL_PYTHON, "
-                             "else .venv-agilerl/bin/python in this checkout)")
+    parser.add_argument(
+        "--agilerl-python",
+        default=AGILERL_PYTHON,
+        help="the AgileRL venv's python (benchmarks/peers/requirements.txt; default: $AGILERL_PYTHON, "
+        "else .venv-agilerl/bin/python in this checkout)",
+    )
     parser.add_argument("--tag", default=None, help="results file: benchmarks/peers/results/agilerl_<tag>.json")
     args = parser.parse_args()
     if args.env != "simple_spread":
@@ -137,8 +191,11 @@ def main() -> None:
     if args.warmup_episodes is None:
         args.warmup_episodes = -(-args.learning_starts // args.max_cycles)
     if any(kind.startswith("agilerl") for kind in args.kinds) and not os.path.exists(args.agilerl_python):
-        print(f"error: no AgileRL python at {args.agilerl_python} (--agilerl-python or AGILERL_PYTHON; "
-              "benchmarks/peers/README.md makes the venv)", file=sys.stderr)
+        print(
+            f"error: no AgileRL python at {args.agilerl_python} (--agilerl-python or AGILERL_PYTHON; "
+            "benchmarks/peers/README.md makes the venv)",
+            file=sys.stderr,
+        )
         sys.exit(2)
 
     rows = []
@@ -153,24 +210,30 @@ def main() -> None:
             else:
                 result = run_agilerl(args, grouped=kind == "agilerl_grouped")
             rows.append({"round": round_index, "kind": kind, "loadavg_1min_before": load_before, **result})
-            learn = (f"  learn {result['learn_s_per_1000_episodes']:6.2f}" if "learn_s_per_1000_episodes" in result else "")
-            print(f"round {round_index} {kind:15s} {result['seconds_per_1000_episodes']:7.2f} s/1000 ep{learn}"
-                  f"  (load {load_before:.2f})", flush=True)
+            learn = f"  learn {result['learn_s_per_1000_episodes']:6.2f}" if "learn_s_per_1000_episodes" in result else ""
+            print(
+                f"round {round_index} {kind:15s} {result['seconds_per_1000_episodes']:7.2f} s/1000 ep{learn}"
+                f"  (load {load_before:.2f})",
+                flush=True,
+            )
 
     def per_round(kind: str, key: str = "wall_seconds") -> list[float]:
         return [row[key] for row in rows if row["kind"] == kind]
 
-    summary: dict = {"s_per_1000_episodes": {kind: median_range(per_round(kind, "seconds_per_1000_episodes"))
-                                             for kind in args.kinds}}
+    summary: dict = {
+        "s_per_1000_episodes": {kind: median_range(per_round(kind, "seconds_per_1000_episodes")) for kind in args.kinds}
+    }
     learn_kinds = [kind for kind in args.kinds if kind != "floor"]
-    summary["learn_s_per_1000_episodes"] = {kind: median_range(per_round(kind, "learn_s_per_1000_episodes"))
-                                            for kind in learn_kinds}
+    summary["learn_s_per_1000_episodes"] = {
+        kind: median_range(per_round(kind, "learn_s_per_1000_episodes")) for kind in learn_kinds
+    }
     within = {}
     for kind in learn_kinds:
         if kind != "maddpg" and "maddpg" in args.kinds:
             within[f"{kind}_over_maddpg"] = median_range(ratios(per_round(kind), per_round("maddpg")))
             within[f"{kind}_learn_over_maddpg_learn"] = median_range(
-                ratios(per_round(kind, "learn_seconds"), per_round("maddpg", "learn_seconds")))
+                ratios(per_round(kind, "learn_seconds"), per_round("maddpg", "learn_seconds"))
+            )
         if "floor" in args.kinds:
             # the floor runs --episodes episodes, the others' windows as many: seconds compare directly
             within[f"{kind}_over_floor"] = median_range(ratios(per_round(kind), per_round("floor")))
@@ -180,16 +243,27 @@ def main() -> None:
     report = {
         "command": " ".join(["python", "benchmarks/peers/compare.py", *sys.argv[1:]]),
         "machine": machine_stamp(),
-        "date": started, "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "versions": {"project": {package: package_version(package)
-                                 for package in ("torch", "mpe2", "pettingzoo", "numpy")},
-                     "agilerl_venv": agilerl_rows[0]["versions"] if agilerl_rows else None},
-        "settings": {"env": args.env, "n_agents": args.n_agents, "max_cycles": args.max_cycles,
-                     "env_backend": args.env_backend, "episodes": args.episodes,
-                     "warmup_episodes": args.warmup_episodes, "learning_starts": args.learning_starts,
-                     "seed": args.seed, "rounds": args.rounds, "kinds": args.kinds,
-                     "agilerl": agilerl_rows[0]["settings"] if agilerl_rows else None},
-        "summary": summary, "runs": rows,
+        "date": started,
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "versions": {
+            "project": {package: package_version(package) for package in ("torch", "mpe2", "pettingzoo", "numpy")},
+            "agilerl_venv": agilerl_rows[0]["versions"] if agilerl_rows else None,
+        },
+        "settings": {
+            "env": args.env,
+            "n_agents": args.n_agents,
+            "max_cycles": args.max_cycles,
+            "env_backend": args.env_backend,
+            "episodes": args.episodes,
+            "warmup_episodes": args.warmup_episodes,
+            "learning_starts": args.learning_starts,
+            "seed": args.seed,
+            "rounds": args.rounds,
+            "kinds": args.kinds,
+            "agilerl": agilerl_rows[0]["settings"] if agilerl_rows else None,
+        },
+        "summary": summary,
+        "runs": rows,
     }
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     tag = args.tag or f"{args.env}_n{args.n_agents}_{args.env_backend}"
@@ -197,8 +271,10 @@ def main() -> None:
     with open(path, "w") as f:
         json.dump(report, f, indent=2)
 
-    print(f"\n{args.env} N={args.n_agents}, env backend {args.env_backend}, {args.rounds} rounds, "
-          f"{args.episodes} episodes after {args.warmup_episodes} warm-up episodes (learning on throughout)")
+    print(
+        f"\n{args.env} N={args.n_agents}, env backend {args.env_backend}, {args.rounds} rounds, "
+        f"{args.episodes} episodes after {args.warmup_episodes} warm-up episodes (learning on throughout)"
+    )
     print("| run | s / 1000 episodes | of which learning | / floor | / maddpg.py |")
     print("| --- | --- | --- | --- | --- |")
 
@@ -208,9 +284,11 @@ def main() -> None:
         return f"{entry['median']:.{digits}f} ({entry['low']:.{digits}f}-{entry['high']:.{digits}f})"
 
     for kind in args.kinds:
-        print(f"| {kind} | {cell(summary['s_per_1000_episodes'][kind])} "
-              f"| {cell(summary['learn_s_per_1000_episodes'].get(kind))} "
-              f"| {cell(within.get(f'{kind}_over_floor'))} | {cell(within.get(f'{kind}_over_maddpg'))} |")
+        print(
+            f"| {kind} | {cell(summary['s_per_1000_episodes'][kind])} "
+            f"| {cell(summary['learn_s_per_1000_episodes'].get(kind))} "
+            f"| {cell(within.get(f'{kind}_over_floor'))} | {cell(within.get(f'{kind}_over_maddpg'))} |"
+        )
     print(f"written {os.path.relpath(path, ROOT)}")
 
 
