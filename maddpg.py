@@ -1,6 +1,6 @@
 # MADDPG (Lowe et al. 2017, https://arxiv.org/abs/1706.02275) on the mpe2 particle environments,
 # faithful to the original code (openai/maddpg, experiments/train.py and maddpg/trainer/maddpg.py).
-# README.md, "Implementation details", lists every departure (DEVIATION Dn below).
+# docs/implementation.md lists every departure (DEVIATION Dn below).
 #
 # MADDPG, Algorithm 1 of Lowe et al. (2017), as the lines are tagged in this file:
 #  [L1]  for episode = 1 to M do

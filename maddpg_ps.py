@@ -2,7 +2,7 @@
 # for Improving the Training Efficiency of Deep Multi-Agent Reinforcement Learning" (IEEE Access
 # 2019; shared/paper), on the mpe2 particle environments. This file is maddpg.py with only what the
 # method changes: `diff maddpg.py maddpg_ps.py` reads as the paper's contribution.
-# README.md, "Implementation details", lists every departure (DEVIATION Dn below) and every choice
+# docs/implementation.md lists every departure (DEVIATION Dn below) and every choice
 # where the paper is open (In below). Two of those choices go beyond the paper by default, because
 # its own reading ends below MADDPG (docs/results.md, "How the default is chosen"): receivers take
 # the sender's Adam moments (I6) and a shared critic is re-slotted to its receiver (I8).
