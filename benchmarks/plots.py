@@ -92,11 +92,12 @@ def plot_speed() -> None:
 
 
 def read_csv(name: str) -> list[dict]:
+    """A results file's rows ([] where it is not there); a damaged one stops the script in one line
+    before any figure is drawn (stats.read_results_csv; __main__ reads both files first)."""
     path = os.path.join(RESULTS, name)
     if not os.path.exists(path):
         return []
-    with open(path) as f:
-        return list(csv.DictReader(f))
+    return stats.read_results_csv(path)
 
 
 def plot_curves(experiments: list[tuple[str, str, str]], out_name: str, title: str) -> None:
@@ -569,6 +570,7 @@ def plot_mechanism(
 
 
 if __name__ == "__main__":
+    read_csv("runs.csv"), read_csv("curves.csv")  # a damaged file: one line, and no figure redrawn
     plot_speed()
     plot_curves(
         [

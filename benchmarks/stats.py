@@ -18,6 +18,7 @@ import statistics
 import sys
 from collections import defaultdict
 from dataclasses import dataclass
+from typing import NoReturn
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import mpe_utils  # noqa: E402  the scenarios' reward structure, for I9's cells of the second rule
@@ -31,6 +32,43 @@ PAPER_TIME_SAVING = {
     "fig67_spread_n4": 19.9,
     "fig67_spread_n5": 22.0,
 }
+
+
+REQUIRED_COLUMNS = {
+    "runs.csv": ("experiment", "label", "run_id", "seed"),
+    "curves.csv": ("experiment", "label", "run_id", "episode"),
+}
+
+
+def read_results_csv(path: str) -> list[dict]:
+    """The rows of a results file that `sweep.py collect` wrote, or one `error:` line and exit status 2
+    for one that is damaged (empty, header only, a row cut short or with extra fields, a column
+    missing): so that nothing is computed, nor any committed table or figure rewritten, from it."""
+    name = os.path.basename(path)
+
+    def refuse(problem: str) -> NoReturn:
+        print(
+            f"error: {path}: {problem}; the committed outputs are left as they are "
+            f"(`python benchmarks/sweep.py collect` writes it whole)",
+            file=sys.stderr,
+        )
+        sys.exit(2)
+
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        header = reader.fieldnames or []
+    if not header:
+        refuse("it is empty")
+    missing = [column for column in REQUIRED_COLUMNS.get(name, ()) if column not in header]
+    if missing:
+        refuse(f"it has no column {', '.join(missing)}")
+    if not rows:
+        refuse("it holds a header and no rows")
+    for number, row in enumerate(rows, start=2):
+        if None in row or None in row.values():
+            refuse(f"line {number} has {'more' if None in row else 'fewer'} fields than the header (a file cut short?)")
+    return rows
 
 
 def welch(a: list[float], b: list[float]) -> dict:
@@ -1003,9 +1041,11 @@ def long_run_critic_lines(
 def main() -> None:
     path = os.path.join(RESULTS, "runs.csv")
     if not os.path.exists(path):
-        raise SystemExit(f"no {path}: run `python benchmarks/sweep.py collect` first")
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
+        print(f"error: no {path}: run `python benchmarks/sweep.py collect` first", file=sys.stderr)
+        sys.exit(2)
+    rows = read_results_csv(path)
+    curves_path = os.path.join(RESULTS, "curves.csv")
+    curves = read_results_csv(curves_path) if os.path.exists(curves_path) else []
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for row in rows:
         groups[(row["experiment"], row["label"])].append(row)
@@ -1106,8 +1146,6 @@ def main() -> None:
                     + (f"; the paper: {1 - paper / 100:.3f} ({paper}% less)." if paper else "."),
                 ]
         lines.append("")
-    curves_path = os.path.join(RESULTS, "curves.csv")
-    curves = list(csv.DictReader(open(curves_path))) if os.path.exists(curves_path) else []
     lines += time_ratio_lines(rows) + time_n_lines(rows) + ablation_lines(rows, curves)
     lines += ablation_schedule_lines(rows) + gap_lines(rows, curves)
     lines += gap_lines(
@@ -1119,8 +1157,9 @@ def main() -> None:
     )
     lines += reading_lines(rows) + second_rule_lines(rows) + mechanism_lines(rows) + long_run_critic_lines(rows)
     out = os.path.join(RESULTS, "stats.md")
-    with open(out, "w") as f:
+    with open(f"{out}.tmp{os.getpid()}", "w") as f:  # whole, then renamed: never half-written
         f.write("\n".join(lines))
+    os.replace(f"{out}.tmp{os.getpid()}", out)
     print("\n".join(lines))
     print(f"wrote {out}")
 

@@ -35,6 +35,7 @@ import ctypes
 import glob
 import gzip
 import json
+import math
 import os
 import shutil
 import signal
@@ -678,7 +679,10 @@ def read_scalars(run: Run) -> list[dict]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     points: dict[tuple[str, int], float] = {}
-    for events in sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*"))):  # by their start time
+    files = sorted(glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*")))  # by their start time
+    if not files:  # a finished run always has one: collecting none would drop its committed scalars
+        raise SweepError("no TensorBoard event file (events.out.tfevents.*): its scalars cannot be read")
+    for events in files:
         accumulator = EventAccumulator(events, size_guidance={"scalars": 0})
         accumulator.Reload()
         for tag in accumulator.Tags()["scalars"]:
@@ -809,7 +813,10 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
     if os.path.exists(os.path.join(RESULTS_DIR, "runs.csv")):
         with open(os.path.join(RESULTS_DIR, "runs.csv"), newline="") as f:
             replaced |= {r["run_id"] for r in csv.DictReader(f) if (r["experiment"], r["label"], r["seed"]) in collected_keys}
-    # scalars.csv is gzipped: 30 MB as text for the whole matrix (pandas.read_csv reads it as is)
+    # scalars.csv is gzipped: 30 MB as text for the whole matrix (pandas.read_csv reads it as is). Each
+    # file is written whole into a temporary beside it, and the three are renamed into place only once
+    # all are written: an interrupted collect leaves the results as they were.
+    written: list[tuple[str, str, int]] = []
     for name, rows in (("runs.csv", run_rows), ("curves.csv", curve_rows), ("scalars.csv.gz", scalar_rows)):
         if not rows:
             continue
@@ -822,11 +829,15 @@ def cmd_collect(args: argparse.Namespace, selected: list[Run]) -> None:
                 kept = [row for row in csv.DictReader(f) if row["run_id"] not in replaced]
             rows = kept + rows
         fields = list(dict.fromkeys(k for row in rows for k in row))
-        with opener(path, "wt", newline="") as f:
+        temporary = f"{path}.tmp{os.getpid()}"
+        written.append((temporary, path, len(rows)))
+        with opener(temporary, "wt", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(rows)
-        print(f"wrote {os.path.join(RESULTS_DIR, name)}: {len(rows)} rows")
+    for temporary, path, count in written:
+        os.replace(temporary, path)
+        print(f"wrote {path}: {count} rows")
     if damaged or not run_rows:
         sys.exit(1)
 
@@ -906,6 +917,15 @@ def main() -> None:
         except ImportError:
             print(sweep_ray.RAY_MISSING, file=sys.stderr)
             sys.exit(2)
+    bad_seeds = [seed for seed in args.seeds or [] if not 0 <= seed <= 2**32 - 1 - 10_000]
+    if bad_seeds:  # the scripts take seeds in [0, 2**32 - 1], and evaluate with the seed + 10000
+        fail(f"--seeds must be in [0, {2**32 - 1 - 10_000}], got {' '.join(map(str, bad_seeds))}")
+    if not (math.isfinite(args.scale) and args.scale > 0):
+        fail(f"--scale must be a finite number > 0 (it multiplies every episode budget), got {args.scale}")
+    if args.block < 1:
+        fail(f"--block must be >= 1 (episodes per point of curves.csv), got {args.block}")
+    if args.checkpoint_every < 0:
+        fail(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     seeds = args.seeds or ([1, 2, 3, 4, 5, 6] if args.paper_budget else [1, 2, 3, 4, 5])
     matrix = experiments(seeds, args.scale, args.paper_budget)
     names = list(matrix) if args.all or (args.action == "collect" and not args.experiments) else args.experiments
@@ -938,7 +958,13 @@ def main() -> None:
         args.jobs = args.jobs or os.cpu_count() or 1
         cmd_run(args, selected)
     else:
-        cmd_collect(args, selected)
+        try:
+            cmd_collect(args, selected)
+        except KeyboardInterrupt:  # before the renames nothing of the results has changed
+            for leftover in glob.glob(os.path.join(RESULTS_DIR, f"*.tmp{os.getpid()}")):
+                os.remove(leftover)
+            print(f"collect interrupted: the results in {RESULTS_DIR} are as they were", file=sys.stderr)
+            sys.exit(130)
 
 
 # The Ray backend's names, as they were when it lived here (sweep.ray_task, sweep.write_back, ...):

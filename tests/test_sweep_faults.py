@@ -245,3 +245,167 @@ def test_list_into_a_closed_pipe_ends_quietly(finished_tiny):
         command, shell=True, capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(finished_tiny)}, timeout=60
     )
     assert result.returncode == 0 and "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr
+
+
+def test_a_run_without_its_event_file_is_damaged_and_keeps_its_committed_scalars(finished_tiny, tmp_path):
+    import gzip
+
+    root = copy_of(finished_tiny, tmp_path)
+    first = sweep(root, "collect", *TINY, "--scalars")
+    assert first.returncode == 0, first.stderr
+    scalars_path = os.path.join(str(root), "results", "scalars.csv.gz")
+
+    def rows_of(run_id):
+        with gzip.open(scalars_path, "rt", newline="") as f:
+            return [row for row in csv.DictReader(f) if row["run_id"] == run_id]
+
+    before = rows_of(IDS[0].format(10))
+    assert before
+    for events in glob.glob(os.path.join(runs_dir(root), IDS[0].format(10), "events.out.tfevents.*")):
+        os.remove(events)
+    again = sweep(root, "collect", *TINY, "--scalars")
+    assert again.returncode == 1 and "Traceback" not in again.stderr
+    assert f"damaged: {IDS[0].format(10)}: no TensorBoard event file (events.out.tfevents.*)" in again.stderr
+    assert "1 damaged" in again.stdout and rows_of(IDS[0].format(10)) == before
+
+
+def test_an_interrupted_collect_leaves_the_results_as_they_were(finished_tiny, tmp_path, monkeypatch, capsys):
+    """Ctrl-C while collect writes its third file (scalars.csv.gz): before the fix, runs.csv and
+    curves.csv were already rewritten in place and scalars.csv.gz was left cut."""
+    import gzip
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import sweep as sweep_module
+
+    root = copy_of(finished_tiny, tmp_path)
+    assert sweep(root, "collect", *TINY, "--scalars").returncode == 0
+    results = os.path.join(str(root), "results")
+    before = {name: open(os.path.join(results, name), "rb").read() for name in os.listdir(results)}
+    # --block 5 below: curves.csv gets other points than the committed ones, so an in-place write would show
+    monkeypatch.setattr(sweep_module, "SWEEP_DIR", runs_dir(root))
+    run = sweep_module.experiments([1], 0.001)["fig4_spread"][0]
+    os.rename(run.run_dir, os.path.join(runs_dir(root), f"simple_spread__{run.run_id}__1__123"))  # as a killed sweep leaves it
+
+    def refuse(source, target):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(sweep_module.os, "rename", refuse)
+    line = sweep_module.status_line(run)
+    assert line.startswith("failed") and "cannot rename" in line and "Operation not permitted" in line
+    assert sweep_module.status_or_failed(run) == "failed"
+
+
+def test_list_into_a_closed_pipe_ends_quietly(finished_tiny):
+    command = f"{sys.executable} {os.path.join(ROOT, 'benchmarks', 'sweep.py')} list --all | head -1"
+    result = subprocess.run(
+        command, shell=True, capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(finished_tiny)}, timeout=60
+    )
+    assert result.returncode == 0 and "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr
+
+
+def test_a_run_without_its_event_file_is_damaged_and_keeps_its_committed_scalars(finished_tiny, tmp_path):
+    import gzip
+
+    root = copy_of(finished_tiny, tmp_path)
+    first = sweep(root, "collect", *TINY, "--scalars")
+    assert first.returncode == 0, first.stderr
+    scalars_path = os.path.join(str(root), "results", "scalars.csv.gz")
+
+    def rows_of(run_id):
+        with gzip.open(scalars_path, "rt", newline="") as f:
+            return [row for row in csv.DictReader(f) if row["run_id"] == run_id]
+
+    before = rows_of(IDS[0].format(10))
+    assert before
+    for events in glob.glob(os.path.join(runs_dir(root), IDS[0].format(10), "events.out.tfevents.*")):
+        os.remove(events)
+    again = sweep(root, "collect", *TINY, "--scalars")
+    assert again.returncode == 1 and "Traceback" not in again.stderr
+    assert f"damaged: {IDS[0].format(10)}: no TensorBoard event file (events.out.tfevents.*)" in again.stderr
+    assert "1 damaged" in again.stdout and rows_of(IDS[0].format(10)) == before
+
+
+def test_an_interrupted_collect_leaves_the_results_as_they_were(finished_tiny, tmp_path, monkeypatch, capsys):
+    """Ctrl-C while collect writes its third file (scalars.csv.gz): before the fix, runs.csv and
+    curves.csv were already rewritten in place and scalars.csv.gz was left cut."""
+    import gzip
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import sweep as sweep_module
+
+    root = copy_of(finished_tiny, tmp_path)
+    assert sweep(root, "collect", *TINY, "--scalars").returncode == 0
+    results = os.path.join(str(root), "results")
+    before = {name: open(os.path.join(results, name), "rb").read() for name in os.listdir(results)}
+    for events in glob.glob(os.path.join(runs_dir(root), "*", "returns.csv")):  # so that the collect writes other rows
+        with open(events, "a") as f:
+            f.write("")
+    monkeypatch.setattr(sweep_module, "SWEEP_DIR", runs_dir(root))
+    monkeypatch.setattr(sweep_module, "RESULTS_DIR", results)
+    real_open = gzip.open
+
+    def interrupted(path, mode="rb", *args, **kwargs):
+        if "w" in mode:
+            raise KeyboardInterrupt
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(sweep_module.gzip, "open", interrupted)
+    monkeypatch.setattr(sys, "argv", ["sweep.py", "collect", *TINY, "--scalars", "--block", "5"])
+    with pytest.raises(SystemExit) as stopped:
+        sweep_module.main()
+    assert stopped.value.code == 130
+    assert capsys.readouterr().err.strip() == f"collect interrupted: the results in {results} are as they were"
+    assert {name: open(os.path.join(results, name), "rb").read() for name in os.listdir(results)} == before
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "--experiments", "fig4_spread", "--seeds", "-1"], "error: --seeds must be in [0, 4294957295], got -1"),
+        (["run", "--experiments", "fig4_spread", "--scale", "0"], "error: --scale must be a finite number > 0"),
+        (["run", "--experiments", "fig4_spread", "--scale", "-5"], "error: --scale must be a finite number > 0"),
+        (["run", "--experiments", "fig4_spread", "--scale", "nan"], "error: --scale must be a finite number > 0"),
+        (["list", "--experiments", "fig4_spread", "--scale", "inf"], "error: --scale must be a finite number > 0"),
+        (["collect", "--experiments", "fig4_spread", "--block", "0"], "error: --block must be >= 1"),
+        (["collect", "--experiments", "fig4_spread", "--block", "-5"], "error: --block must be >= 1"),
+    ],
+)
+def test_the_sweeps_bad_arguments_are_one_line_before_anything_runs(tmp_path, args, message):
+    result = sweep(tmp_path, *args, timeout=60)
+    assert result.returncode == 2 and result.stderr.startswith(message) and result.stderr.count("\n") == 1, result.stderr
+    assert not os.path.exists(tmp_path / "sweeps") and not os.path.exists(tmp_path / "results")
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("", "it is empty"),
+        ("experiment,label,run_id,seed\n", "it holds a header and no rows"),
+        (
+            "experiment,label,run_id,seed,final_return_agent\nfig4_spread,MADDPG,x,1,-14.2\nfig4_spread,MADDPG-PS,y,1",
+            "line 3 has fewer fields than the header (a file cut short?)",
+        ),
+    ],
+)
+def test_stats_and_plots_refuse_a_damaged_runs_csv_and_rewrite_nothing(tmp_path, content, message):
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    for name in ("stats.py", "plots.py"):
+        shutil.copy(os.path.join(ROOT, "benchmarks", name), tmp_path / "benchmarks" / name)
+    shutil.copy(os.path.join(ROOT, "mpe_utils.py"), tmp_path / "mpe_utils.py")
+    results = tmp_path / "benchmarks" / "results"
+    (results / "runs.csv").write_text(content)
+    (results / "stats.md").write_text("the committed tables\n")
+    (results / "gap.png").write_bytes(b"the committed figure")
+    for script in ("stats.py", "plots.py"):
+        done = subprocess.run(
+            [sys.executable, str(tmp_path / "benchmarks" / script)], capture_output=True, text=True, env=ENV, timeout=120
+        )
+        assert done.returncode == 2, (script, done.stdout, done.stderr)
+        assert done.stderr.startswith(f"error: {results / 'runs.csv'}: {message}; the committed outputs are left as they are")
+        assert done.stderr.count("\n") == 1, done.stderr
+    assert (results / "stats.md").read_text() == "the committed tables\n"
+    assert (results / "gap.png").read_bytes() == b"the committed figure" and sorted(os.listdir(results)) == [
+        "gap.png",
+        "runs.csv",
+        "stats.md",
+    ]
