@@ -280,7 +280,10 @@ def act_numpy(
             hidden = np.maximum(hidden, 0.0)
     logits = hidden[:, 0, :]
     if rng is not None:
-        logits = logits - np.log(-np.log(rng.random(logits.shape, dtype=np.float32)))
+        # a float32 uniform draw is exactly 0 about once in 2**24: then -log(-log u) is -inf and that action
+        # part gets probability 0, the right limit (as in the original code); numpy would warn of it mid-run
+        with np.errstate(divide="ignore"):
+            logits = logits - np.log(-np.log(rng.random(logits.shape, dtype=np.float32)))
     actions = np.exp(logits - logits.max(axis=1, keepdims=True))  # softmax of a single part
     if len(action_parts) == 1:
         return actions / actions.sum(axis=1, keepdims=True)
@@ -656,6 +659,7 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
     action_parts = [spec.action_parts for spec in specs]
 
     # ---------------------------------------------------------------- networks
+    check_networks_fit(args.hidden_dim, obs_dims, action_dims)  # before torch allocates them
     agents = make_agents(obs_dims, action_dims, action_parts, args.hidden_dim, args.learning_rate, device)
     networks, optimizers = agents.networks(), agents.optimizers()  # by name, for the bookkeeping
 
@@ -824,6 +828,7 @@ MINIMUMS = {
     "checkpoint_every": 0,
     "eval_episodes": 1,
 }
+MAX_CYCLES = 10_000  # steps per episode at most: Ctrl-C ends a run at an episode's end, within seconds
 EXP_NAME_MAX_BYTES = 200  # with the env, seed and time, the run directory's name stays under 255 bytes
 
 
@@ -868,6 +873,18 @@ def validate_args(args: Args) -> None:
         f"--learning-starts must be in [1, --buffer-size={args.buffer_size}], got {args.learning_starts}",
     )
     need(args.grad_clip > 0, f"--grad-clip must be > 0, got {args.grad_clip}")
+    need(
+        args.seed <= 2**32 - 1 - EVALUATION_SEED_OFFSET,  # numpy's seeds stop at 2**32 - 1; the evaluation adds the offset
+        f"--seed must be in [0, {2**32 - 1 - EVALUATION_SEED_OFFSET}], got {args.seed}",
+    )
+    need(
+        args.batch_size <= args.buffer_size,
+        f"--batch-size must be <= --buffer-size={args.buffer_size} (a minibatch is drawn from the buffer), got {args.batch_size}",
+    )
+    need(
+        args.max_cycles <= MAX_CYCLES,
+        f"--max-cycles must be in [1, {MAX_CYCLES}] (a stop waits for the episode's end), got {args.max_cycles}",
+    )
     need(not (args.resume and args.evaluate), "--resume and --evaluate exclude each other; pick one")
     need(not args.cuda or torch.cuda.is_available(), "--cuda was given but torch finds no CUDA device")
     for field in sorted(TRAINING_ONLY) if args.evaluate else []:
@@ -1107,6 +1124,33 @@ def remove_stale_temporaries(run_dir: str) -> None:
             pass
         with contextlib.suppress(OSError):
             os.remove(os.path.join(run_dir, name))
+
+
+def check_networks_fit(hidden_dim: int, obs_dims: list[int], action_dims: list[int]) -> None:
+    """Networks larger than the machine's memory are one line, not torch's allocation error: per agent
+    an actor and a critic (two hidden layers) and their targets, the online ones with their gradients
+    and Adam's two moments, in float32."""
+    joint = sum(obs_dims) + sum(action_dims)
+    online = sum(
+        (obs + 1) * hidden_dim
+        + (hidden_dim + 1) * hidden_dim
+        + (hidden_dim + 1) * action  # actor
+        + (joint + 1) * hidden_dim
+        + (hidden_dim + 1) * hidden_dim
+        + hidden_dim
+        + 1  # critic
+        for obs, action in zip(obs_dims, action_dims)
+    )
+    needed = 4 * online * (4 + 1)  # parameters, gradients, two moments; the targets' parameters
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: torch's own error, then
+        return
+    if needed > memory:
+        fail(
+            f"--hidden-dim {hidden_dim} needs {needed / 2**30:.1f} GiB for the networks and their Adam state, more than "
+            f"this machine's {memory / 2**30:.1f} GiB of memory (the default is 64)"
+        )
 
 
 def check_buffer_fits(capacity: int, obs_dims: list[int], action_dims: list[int]) -> None:

@@ -144,6 +144,11 @@ BAD_INPUT = [
     (["--learning-starts", "2000000"], "--learning-starts must be in [1, --buffer-size=1000000]"),
     (["--train-every", "0"], "--train-every must be >= 1"),
     (["--seed", "-1"], "--seed must be >= 0"),
+    # values that passed the checks and failed later with a traceback (issue 31.3)
+    (["--seed", "4294967296"], "--seed must be in [0, 4294957295], got 4294967296"),
+    (["--batch-size", "100000000"], "--batch-size must be <= --buffer-size=1000000 (a minibatch is drawn from the buffer)"),
+    (["--hidden-dim", "200000"], "--hidden-dim 200000 needs 4471.4 GiB for the networks and their Adam state"),
+    (["--max-cycles", "100000"], "--max-cycles must be in [1, 10000] (a stop waits for the episode's end)"),
     (["--eval-episodes", "0"], "--eval-episodes must be >= 1"),
     (["--checkpoint-every", "-1"], "--checkpoint-every must be >= 0"),
     (["--cuda"], "--cuda was given but torch finds no CUDA device"),

@@ -158,6 +158,17 @@ def test_main_command_runs_and_reports_sharing(tmp_path):
         (["--share-schedule-fraction", "0"], "--share-schedule-fraction must be in (0, 1]"),
         (["--share-noise", "-0.1"], "--share-noise must be >= 0"),
         (["--share-nets", "actor", "actor"], "--share-nets takes distinct names"),
+        # sharing flags that cannot apply (issue 31.8)
+        (["--ps-classes", "none", "--critic-slots", "sender"], "--critic-slots does not apply here: no critic is shared"),
+        (
+            ["--ps-classes", "none", "--no-share-optimizer-state"],
+            "--no-share-optimizer-state does not apply here: no network with an optimizer is shared",
+        ),
+        (["--critic-slots", "aligned", "--share-nets", "actor"], "--critic-slots does not apply here: no critic is shared"),
+        (
+            ["--share-optimizer-state", "--share-nets", "target_actor", "target_critic"],
+            "--share-optimizer-state does not apply here: no network with an optimizer is shared",
+        ),
     ],
 )
 def test_sharing_bad_input(args, message, tmp_path):

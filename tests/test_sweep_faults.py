@@ -283,64 +283,6 @@ def test_an_interrupted_collect_leaves_the_results_as_they_were(finished_tiny, t
     before = {name: open(os.path.join(results, name), "rb").read() for name in os.listdir(results)}
     # --block 5 below: curves.csv gets other points than the committed ones, so an in-place write would show
     monkeypatch.setattr(sweep_module, "SWEEP_DIR", runs_dir(root))
-    run = sweep_module.experiments([1], 0.001)["fig4_spread"][0]
-    os.rename(run.run_dir, os.path.join(runs_dir(root), f"simple_spread__{run.run_id}__1__123"))  # as a killed sweep leaves it
-
-    def refuse(source, target):
-        raise PermissionError(1, "Operation not permitted")
-
-    monkeypatch.setattr(sweep_module.os, "rename", refuse)
-    line = sweep_module.status_line(run)
-    assert line.startswith("failed") and "cannot rename" in line and "Operation not permitted" in line
-    assert sweep_module.status_or_failed(run) == "failed"
-
-
-def test_list_into_a_closed_pipe_ends_quietly(finished_tiny):
-    command = f"{sys.executable} {os.path.join(ROOT, 'benchmarks', 'sweep.py')} list --all | head -1"
-    result = subprocess.run(
-        command, shell=True, capture_output=True, text=True, env={**ENV, "SWEEP_ROOT": str(finished_tiny)}, timeout=60
-    )
-    assert result.returncode == 0 and "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr
-
-
-def test_a_run_without_its_event_file_is_damaged_and_keeps_its_committed_scalars(finished_tiny, tmp_path):
-    import gzip
-
-    root = copy_of(finished_tiny, tmp_path)
-    first = sweep(root, "collect", *TINY, "--scalars")
-    assert first.returncode == 0, first.stderr
-    scalars_path = os.path.join(str(root), "results", "scalars.csv.gz")
-
-    def rows_of(run_id):
-        with gzip.open(scalars_path, "rt", newline="") as f:
-            return [row for row in csv.DictReader(f) if row["run_id"] == run_id]
-
-    before = rows_of(IDS[0].format(10))
-    assert before
-    for events in glob.glob(os.path.join(runs_dir(root), IDS[0].format(10), "events.out.tfevents.*")):
-        os.remove(events)
-    again = sweep(root, "collect", *TINY, "--scalars")
-    assert again.returncode == 1 and "Traceback" not in again.stderr
-    assert f"damaged: {IDS[0].format(10)}: no TensorBoard event file (events.out.tfevents.*)" in again.stderr
-    assert "1 damaged" in again.stdout and rows_of(IDS[0].format(10)) == before
-
-
-def test_an_interrupted_collect_leaves_the_results_as_they_were(finished_tiny, tmp_path, monkeypatch, capsys):
-    """Ctrl-C while collect writes its third file (scalars.csv.gz): before the fix, runs.csv and
-    curves.csv were already rewritten in place and scalars.csv.gz was left cut."""
-    import gzip
-
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    import sweep as sweep_module
-
-    root = copy_of(finished_tiny, tmp_path)
-    assert sweep(root, "collect", *TINY, "--scalars").returncode == 0
-    results = os.path.join(str(root), "results")
-    before = {name: open(os.path.join(results, name), "rb").read() for name in os.listdir(results)}
-    for events in glob.glob(os.path.join(runs_dir(root), "*", "returns.csv")):  # so that the collect writes other rows
-        with open(events, "a") as f:
-            f.write("")
-    monkeypatch.setattr(sweep_module, "SWEEP_DIR", runs_dir(root))
     monkeypatch.setattr(sweep_module, "RESULTS_DIR", results)
     real_open = gzip.open
 

@@ -363,3 +363,29 @@ def test_team_reward_gives_every_agent_the_shared_reward(algo):
     assert algo.received_rewards(rewards, names, "env", "simple_spread", None).tolist() == [-1.0, -2.0, -0.5]
     # simple_spread: 2 * sum(mpe2 rewards) - N
     assert algo.received_rewards(rewards, names, "team", "simple_spread", None).tolist() == [-10.0] * 3
+
+
+class ZeroDraws:
+    """An rng whose uniform draws are all exactly 0 but the last of each row: what a float32 draw is
+    about once in 2**24, a few times in a 60000-episode run."""
+
+    def random(self, shape, dtype):
+        draws = np.zeros(shape, dtype=dtype)
+        draws[:, -1] = 0.5
+        return draws
+
+
+@pytest.mark.parametrize("module_name", ["maddpg", "maddpg_ps"])
+def test_a_zero_uniform_draw_gives_its_action_probability_zero_without_a_warning(module_name):
+    """-log(-log 0) is -inf: those parts get probability 0 (the limit, as in the original code) and the
+    drawn one all of it, with no RuntimeWarning on the console."""
+    import warnings
+
+    module = importlib.import_module(module_name)
+    torch.manual_seed(0)
+    weights = module.actors_to_numpy([module.Actor(4, 5, 8), module.Actor(4, 5, 8)])
+    obs = np.random.default_rng(0).normal(size=(2, 4)).astype(np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        actions = module.act_numpy(weights, obs, (5,), ZeroDraws())
+    assert np.array_equal(actions, np.array([[0, 0, 0, 0, 1], [0, 0, 0, 0, 1]], dtype=actions.dtype))
