@@ -145,9 +145,11 @@ EXERCISES = [
     Exercise(
         "gumbel_softmax_sample",
         "MADDPG [L5]: a = softmax(logits - log(-log u)), per action part",
+        # the distribution and the gradient, not the draws: F.gumbel_softmax per part is right too (the
+        # reference's own stream, which the fingerprint pins, is test_gumbel_softmax_matches_the_formula_...)
         (
-            "tests/test_units.py::test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part",
-            "tests/test_units.py::test_gumbel_softmax_gradient_flows_to_logits",
+            "tests/test_units.py::test_gumbel_softmax_has_the_distribution_of_the_formula_per_part",
+            "tests/test_units.py::test_gumbel_softmax_gradient_is_the_softmax_jacobian_per_part",
         ),
         twins=(("act_numpy", ACT_NUMPY_THROUGH_THE_EXERCISE),),
     ),
@@ -196,7 +198,13 @@ EXERCISES = [
     Exercise(
         "policy_evolution",
         "MADDPG [L9]-[L15]; MADDPG-PS [Alg1 L7]-[Alg1 L16]: draw, update, share",
-        ("tests/test_policy_evolution.py",),
+        # each script's half its own line, and the default path the card's command runs (issue 28)
+        (
+            "tests/test_policy_evolution.py::test_maddpg_updates_every_agent_once_in_order",
+            "tests/test_policy_evolution.py::test_maddpg_ps_draws_one_agent_updates_it_and_shares_it",
+            "tests/test_policy_evolution.py::test_maddpg_ps_on_its_defaults_draws_updates_and_shares_what_the_card_runs",
+            "tests/test_policy_evolution.py::test_maddpg_ps_auto_critic_slots_share_as_the_reward_decides",
+        ),
     ),
     Exercise(
         "shares_due",
@@ -223,6 +231,7 @@ EXERCISES = [
             "tests/test_ps.py::test_soft_sharing_hand_values",
             "tests/test_ps.py::test_share_nets_actor_leaves_the_critics_alone",
             "tests/test_ps.py::test_share_noise_is_added_to_what_each_agent_receives",
+            "tests/test_ps.py::test_share_noise_is_part_of_what_is_sent_so_alpha_scales_it",
             "tests/test_ps.py::test_two_soft_shares_leave_a_squared_gap",
             "tests/test_ps.py::test_aligned_critic_columns_swap_the_two_agents_slots",
             "tests/test_ps.py::test_shared_optimizer_state_moves_like_the_parameters",

@@ -529,6 +529,7 @@ def test_core_grades_the_papers_share_only_and_gives_the_rest(tmp_path):
     extras = [node for node in exercise.tests if node not in exercise.core]
     assert len(exercise.core) == 6 and [node.split("::")[1] for node in extras] == [
         "test_share_noise_is_added_to_what_each_agent_receives",
+        "test_share_noise_is_part_of_what_is_sent_so_alpha_scales_it",
         "test_aligned_critic_columns_swap_the_two_agents_slots",
         "test_shared_optimizer_state_moves_like_the_parameters",
     ]
@@ -603,3 +604,213 @@ def test_the_readme_runs_each_functions_graded_tests(tmp_path):
         if name == SHARE:
             assert not any("share_noise" in test for test in collected)
     assert "pytest -k critic_target" in readme
+
+
+# ---------------------------------------------------------------- the graded tests against answers (issue 28)
+# Each answer is the reference body with edits (or, for F.gumbel_softmax, a body of its own); the graded
+# tests of its function run with it in place of the reference, in a pytest of their own. "wrong": some
+# graded test must fail; "wrong, all": every one must (no partial credit); "right": none may.
+GUMBEL_THROUGH_TORCH = """def gumbel_softmax_sample(logits, action_parts, noise=True):
+    parts = logits.split(list(action_parts), dim=-1)
+    if not noise:
+        return torch.cat([torch.softmax(part, -1) for part in parts], dim=-1)
+    return torch.cat([F.gumbel_softmax(part, tau=1.0, hard=False) for part in parts], dim=-1)
+"""
+ANSWERS = [
+    # policy_evolution, MADDPG-PS, on the defaults the card's command runs
+    (
+        "policy_evolution",
+        "maddpg_ps",
+        "wrong",
+        "never passes the aligned critic columns",
+        [("critic_columns = aligned_columns if aligned else None", "critic_columns = None")],
+    ),
+    (
+        "policy_evolution",
+        "maddpg_ps",
+        "wrong",
+        "never passes the optimizers",
+        [("agents.optimizers() if args.share_optimizer_state else None", "None")],
+    ),
+    (
+        "policy_evolution",
+        "maddpg_ps",
+        "wrong",
+        "args.share_every instead of the schedule",
+        [("interval = schedule.interval(episode)", "interval = args.share_every")],
+    ),
+    (
+        "policy_evolution",
+        "maddpg_ps",
+        "wrong",
+        "no remainder carried",
+        [("schedule.record(class_name, global_step, carried, due,", "schedule.record(class_name, global_step, 0, due,")],
+    ),
+    (
+        "policy_evolution",
+        "maddpg_ps",
+        "wrong",
+        "one minibatch for a class that does not share",
+        [
+            (
+                "        for i in updated:  # [L9]\n            batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] [Alg1 L9]\n",
+                "        batch = buffer.sample(args.batch_size, minibatch_rng, device)\n        for i in updated:\n",
+            )
+        ],
+    ),
+    # policy_evolution, MADDPG
+    (
+        "policy_evolution",
+        "maddpg",
+        "right",
+        "every minibatch drawn first, then the updates",
+        [
+            (
+                "    for i in range(len(agents.actors)):  # [L9]\n        batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] agent i's own minibatch\n        losses[i] = update_agent(i, batch, agents, args)  # [L11]-[L15]\n",
+                "    batches = [buffer.sample(args.batch_size, minibatch_rng, device) for _ in agents.actors]\n    for i, batch in enumerate(batches):\n        losses[i] = update_agent(i, batch, agents, args)\n",
+            )
+        ],
+    ),
+    (
+        "policy_evolution",
+        "maddpg",
+        "wrong",
+        "one minibatch for every agent",
+        [
+            (
+                "    for i in range(len(agents.actors)):  # [L9]\n        batch = buffer.sample(args.batch_size, minibatch_rng, device)  # [L10] agent i's own minibatch\n",
+                "    batch = buffer.sample(args.batch_size, minibatch_rng, device)\n    for i in range(len(agents.actors)):\n",
+            )
+        ],
+    ),
+    # share_within_class_
+    (
+        "share_within_class_",
+        "maddpg_ps",
+        "wrong",
+        "the noise added after the soft update",
+        [
+            (
+                "                if noise_std > 0:\n                    sent = sent + torch.from_numpy(",
+                "                received.lerp_(sent, alpha)\n                if noise_std > 0:\n                    received += torch.from_numpy(",
+            ),
+            (
+                "                # received <- received + alpha * (sent - received): at alpha 1 an exact copy, at 0 no change\n"
+                "                received.lerp_(sent, alpha)\n",
+                "",
+            ),
+        ],
+    ),
+    (
+        "share_within_class_",
+        "maddpg_ps",
+        "right",
+        "p + alpha (s - p), the docstring's own form",
+        [("received.lerp_(sent, alpha)", "received.add_(alpha * (sent - received))")],
+    ),
+    (
+        "share_within_class_",
+        "maddpg_ps",
+        "wrong, all",
+        "the share's direction reversed",
+        [("received.lerp_(sent, alpha)", "sent.lerp_(received, alpha)")],
+    ),
+    # gumbel_softmax_sample: its distribution, not its draws
+    ("gumbel_softmax_sample", "both", "right", "F.gumbel_softmax per part", GUMBEL_THROUGH_TORCH),
+    (
+        "gumbel_softmax_sample",
+        "both",
+        "wrong, all",
+        "one softmax over every part",
+        [("if len(action_parts) == 1:", "if True:")],
+    ),
+    (
+        "gumbel_softmax_sample",
+        "both",
+        "wrong, all",
+        "+log(-log u)",
+        [("logits = logits - torch.log(-torch.log(", "logits = logits + torch.log(-torch.log(")],
+    ),
+    (
+        "replace_agent_action",
+        "both",
+        "wrong, all",
+        "the policy's action detached",
+        [("joint_actions[:, : agent_slice.start], action,", "joint_actions[:, : agent_slice.start], action.detach(),")],
+    ),
+    (
+        "share_interval",
+        "maddpg_ps",
+        "wrong, all",
+        "the fraction ignored",
+        [("min(progress / fraction, 1.0)", "min(progress, 1.0)")],
+    ),
+]
+
+
+def graded_nodes(function: str, module: str) -> list[str]:
+    """The graded tests of `function` that concern `module`'s copy (a parametrized test: its instance)."""
+    nodes = []
+    for node in assign.BY_NAME[function].tests:
+        if node.startswith("tests/test_units.py"):
+            nodes += [f"{node}[{name}]" for name in (("maddpg", "maddpg_ps") if module == "both" else (module,))]
+        elif node.startswith("tests/test_policy_evolution.py"):
+            if ("maddpg_ps" in node) == (module == "maddpg_ps"):
+                nodes.append(node)
+        else:
+            nodes.append(node)
+    return nodes
+
+
+@pytest.mark.parametrize("function, module, verdict, what, edits", ANSWERS, ids=[a[3] for a in ANSWERS])
+def test_the_graded_tests_fail_wrong_answers_and_pass_right_ones(function, module, verdict, what, edits, tmp_path):
+    import importlib
+    import inspect
+
+    modules = ["maddpg", "maddpg_ps"] if module == "both" else [module]
+    source = edits if isinstance(edits, str) else inspect.getsource(getattr(importlib.import_module(modules[0]), function))
+    for old, new in [] if isinstance(edits, str) else edits:
+        assert old in source, f"the reference's {function} no longer holds {old!r}: update this answer"
+        source = source.replace(old, new, 1)
+    (tmp_path / "answer_plugin.py").write_text(
+        "import importlib\n\n\ndef pytest_configure(config):\n"
+        f"    for name in {modules!r}:\n"
+        "        module = importlib.import_module(name)\n"
+        "        namespace = dict(vars(module))\n"
+        f"        exec(compile({source!r}, '<answer>', 'exec'), namespace)\n"
+        f"        setattr(module, {function!r}, namespace[{function!r}])\n"
+    )
+    nodes = graded_nodes(function, module)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-n",
+            "0",
+            "-p",
+            "no:cacheprovider",
+            "-p",
+            "answer_plugin",
+            "--tb=line",
+            *nodes,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+        env={**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV.get("PYTHONPATH", "")])},
+    )
+    summary = done.stdout.strip().splitlines()[-1]
+    failed = int(summary.split(" failed")[0].split()[-1]) if " failed" in summary else 0
+    passed = int(summary.split(" passed")[0].split()[-1]) if " passed" in summary else 0
+    assert done.returncode in (0, 1) and " error" not in summary and failed + passed >= len(nodes), (
+        done.stdout[-3000:] + done.stderr[-2000:]
+    )
+    if verdict == "right":
+        assert failed == 0, f"a right answer ({what}) fails: " + done.stdout[-3000:]
+    elif verdict == "wrong":
+        assert failed >= 1, f"a wrong answer ({what}) gets full marks: {summary}"
+    else:
+        assert passed == 0, f"a wrong answer ({what}) gets partial credit: {summary}\n" + done.stdout[-3000:]

@@ -2,6 +2,7 @@
 
 import copy
 import dataclasses
+import functools
 import importlib
 
 import numpy as np
@@ -76,35 +77,28 @@ def test_maddpg_updates_every_agent_once_in_order(monkeypatch):
         for kind in ("actor", "critic"):
             expected = (1 - args.tau) * before[f"target_{kind}"][i] + args.tau * after[kind][i]
             assert torch.allclose(after[f"target_{kind}"][i], expected, atol=1e-6)
-    # [L9]-[L10]: the same evolution again, its calls recorded: a minibatch of its own for each agent,
-    # drawn just before that agent's update, agents in order, and nothing else that changes a number
-    calls = []
-    sample, update_agent = buffer.sample, maddpg.update_agent
-
-    def recorded_sample(batch_size, rng, device):
-        batch = sample(batch_size, rng, device)
-        calls.append(("sample", batch_size, id(batch)))
-        return batch
-
-    def recorded_update(i, batch, *rest):
-        calls.append(("update", i, id(batch)))
-        return update_agent(i, batch, *rest)
-
-    monkeypatch.setattr(buffer, "sample", recorded_sample)
-    monkeypatch.setattr(maddpg, "update_agent", recorded_update)
+    # [L9]-[L10]: agent by agent, each on a minibatch of its own from the stream, in order (agent k's
+    # target uses the targets that j < k have just updated). Checked by the numbers, not the calls: an
+    # answer that draws every minibatch first and then updates gives these very numbers.
     torch.manual_seed(7)
-    maddpg.policy_evolution(buffer, spied, np.random.default_rng(5), args, torch.device("cpu"))
-    batches = [call[2] for call in calls if call[0] == "sample"]
-    assert [call[:2] for call in calls] == [
-        ("sample", args.batch_size),
-        ("update", 0),
-        ("sample", args.batch_size),
-        ("update", 1),
-        ("sample", args.batch_size),
-        ("update", 2),
-    ]
-    assert [call[2] for call in calls if call[0] == "update"] == batches  # each agent on the batch drawn for it
+    rng = np.random.default_rng(5)
+    for i in range(3):
+        maddpg.update_agent(i, buffer.sample(args.batch_size, rng, torch.device("cpu")), spied, args)
     assert all(torch.equal(a, b) for kind in after for a, b in zip(after[kind], snapshot(spied.networks())[kind]))
+
+
+def test_maddpg_with_one_minibatch_for_all_agents_is_not_maddpg():
+    """The check above can fail: one minibatch for every agent gives other numbers."""
+    maddpg = importlib.import_module("maddpg")
+    agents, networks, _, buffer, args = setup(maddpg, 3)
+    shared = copy.deepcopy(agents)
+    torch.manual_seed(7)
+    maddpg.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"))
+    torch.manual_seed(7)
+    batch = buffer.sample(args.batch_size, np.random.default_rng(5), torch.device("cpu"))
+    for i in range(3):
+        maddpg.update_agent(i, batch, shared, args)
+    assert not torch.equal(snapshot(agents.networks())["actor"][2], snapshot(shared.networks())["actor"][2])
 
 
 @pytest.mark.parametrize("due", [0, 1, 2])
@@ -174,3 +168,65 @@ def test_maddpg_ps_auto_critic_slots_share_as_the_reward_decides(reward, same_as
         results[slots] = snapshot(networks)["critic"]
     assert all(torch.equal(a, b) for a, b in zip(results["auto"], results[same_as]))
     assert not all(torch.equal(a, b) for a, b in zip(results["sender"], results["aligned"]))
+
+
+def test_maddpg_ps_on_its_defaults_draws_updates_and_shares_what_the_card_runs():
+    """The path the card's command runs: Args' defaults (receivers take the sender's Adam moments, a
+    shared critic is re-slotted), the linear schedule halfway (interval 75) with 20 steps carried from
+    before, a class that shares and one that does not. Expected, step by step from the given parts: the
+    drawn agent's update on its own minibatch; 110 + 20 steps of credit give one share and carry 55;
+    the share moves each receiver's parameters and Adam moments alpha of the way to the sender's, a
+    critic's first-layer columns aligned; then each agent of the other class on a minibatch of its own."""
+    ps = importlib.import_module("maddpg_ps")
+    agents, networks, optimizers, buffer, args = setup(ps, 5)
+    assert (args.share_optimizer_state, args.critic_slots, args.share_schedule) == (True, "aligned", "linear")
+    classes = {"agent": [0, 1, 2], "adversary": [3, 4]}
+    schedule = ps.ShareSchedule(
+        classes,
+        ["agent"],
+        np.random.default_rng(9),
+        share_every=args.share_every,
+        share_every_end=args.share_every_end,
+        schedule=args.share_schedule,
+        episodes=100.0,
+        last_share_step={"agent": 890},
+        share_credit={"agent": 20},
+        shares={"agent": 0},
+    )
+    assert schedule.interval(50) == 75  # halfway from 100 to 50
+    expected = copy.deepcopy(agents)
+    torch.manual_seed(7)
+    ps.policy_evolution(buffer, agents, np.random.default_rng(5), args, torch.device("cpu"), schedule, 1000, 50)
+
+    torch.manual_seed(7)
+    rng, cpu = np.random.default_rng(5), torch.device("cpu")
+    drawn = [0, 1, 2][np.random.default_rng(9).integers(3)]  # [Alg1 L8], from the schedule's stream
+    ps.update_agent(drawn, buffer.sample(args.batch_size, rng, cpu), expected, args)
+    slices = lambda size: [slice(size * i, size * (i + 1)) for i in range(5)]  # noqa: E731
+    columns = functools.partial(ps.aligned_critic_columns, 5 * (OBS + ACT), slices(OBS), slices(ACT))
+    ps.share_within_class_(
+        expected.networks(),
+        [0, 1, 2],
+        drawn,
+        args.share_nets,
+        args.alpha,
+        0.0,
+        np.random.default_rng(0),
+        columns,
+        expected.optimizers(),
+    )
+    for i in (3, 4):
+        ps.update_agent(i, buffer.sample(args.batch_size, rng, cpu), expected, args)
+
+    assert schedule.shares == {"agent": 1} and schedule.share_credit == {"agent": 55}
+    assert schedule.last_share_step == {"agent": 1000}
+    for kind, nets in networks.items():
+        for i, (ours, theirs) in enumerate(zip(nets, expected.networks()[kind])):
+            assert torch.allclose(flat(ours), flat(theirs), atol=1e-6), (kind, i)
+    for kind, opts in optimizers.items():
+        for i, (ours, theirs) in enumerate(zip(opts, expected.optimizers()[kind])):
+            for p_ours, p_theirs in zip(ours.param_groups[0]["params"], theirs.param_groups[0]["params"]):
+                state_ours, state_theirs = ours.state.get(p_ours, {}), theirs.state.get(p_theirs, {})
+                assert state_ours.keys() == state_theirs.keys(), (kind, i)
+                for key in state_ours:
+                    assert torch.allclose(state_ours[key], state_theirs[key], atol=1e-6), (kind, i, key)

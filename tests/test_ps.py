@@ -37,7 +37,9 @@ def test_alpha_one_copies_within_the_class_only():
     maddpg_ps.share_within_class_(networks, [0, 1, 2], 1, KINDS, 1.0, 0.0, np.random.default_rng(0))
     after = snapshot(networks)
     for kind in KINDS:
-        assert torch.equal(after[kind][0], before[kind][1]) and torch.equal(after[kind][2], before[kind][1])
+        # to float32's rounding: p + alpha (s - p), the docstring's own form, is exact only up to it
+        assert torch.allclose(after[kind][0], before[kind][1], atol=1e-6, rtol=0)
+        assert torch.allclose(after[kind][2], before[kind][1], atol=1e-6, rtol=0)
         assert torch.equal(after[kind][1], before[kind][1])  # the source is unchanged
         assert torch.equal(after[kind][3], before[kind][3])  # never across classes
 
@@ -48,6 +50,13 @@ def test_alpha_zero_changes_nothing():
     maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], 0, KINDS, 0.0, 0.0, np.random.default_rng(0))
     after = snapshot(networks)
     assert all(torch.equal(a, b) for kind in KINDS for a, b in zip(before[kind], after[kind]))
+    # and which way a share goes: the receivers toward the source, never the source toward them
+    maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], 0, KINDS, 0.25, 0.0, np.random.default_rng(0))
+    after = snapshot(networks)
+    for kind in KINDS:
+        assert torch.equal(after[kind][0], before[kind][0])
+        expected = before[kind][1] + 0.25 * (before[kind][0] - before[kind][1])
+        assert torch.allclose(after[kind][1], expected, atol=1e-6)
 
 
 def test_soft_sharing_hand_values():
@@ -80,7 +89,7 @@ def test_share_nets_actor_leaves_the_critics_alone():
     before = snapshot(networks)
     maddpg_ps.share_within_class_(networks, [0, 1, 2, 3], 2, ("actor",), 1.0, 0.0, np.random.default_rng(0))
     after = snapshot(networks)
-    assert all(torch.equal(after["actor"][k], before["actor"][2]) for k in range(4))
+    assert all(torch.allclose(after["actor"][k], before["actor"][2], atol=1e-6, rtol=0) for k in range(4))
     for kind in ("critic", "target_actor", "target_critic"):
         assert all(torch.equal(a, b) for a, b in zip(before[kind], after[kind]))
 
@@ -97,6 +106,21 @@ def test_share_noise_is_added_to_what_each_agent_receives():
     assert not torch.equal(received[0], received[1])  # each receiver its own noise
 
 
+def test_share_noise_is_part_of_what_is_sent_so_alpha_scales_it():
+    """I7 on a share that is not a copy: k moves to alpha (theta_i + eps) + (1 - alpha) theta_k, so the
+    noise it keeps has std alpha * sigma. Noise added after the soft update would keep all of sigma.
+    The draws' order is free: this checks the distribution, on a layer of 40000 weights."""
+    torch.manual_seed(3)
+    networks = {"critic": [torch.nn.Linear(200, 200) for _ in range(3)]}
+    before = [torch.cat([p.detach().flatten() for p in net.parameters()]) for net in networks["critic"]]
+    alpha, sigma = 0.4, 0.1
+    maddpg_ps.share_within_class_(networks, [0, 1, 2], 0, ("critic",), alpha, sigma, np.random.default_rng(0))
+    for k in (1, 2):
+        after = torch.cat([p.detach().flatten() for p in networks["critic"][k].parameters()])
+        kept = after - (alpha * before[0] + (1 - alpha) * before[k])
+        assert kept.std().item() == pytest.approx(alpha * sigma, rel=0.03) and abs(kept.mean().item()) < 0.002
+
+
 def test_share_interval_schedule():
     assert maddpg_ps.share_interval(0.7, 100, 1000, "constant", 1.0) == 100
     assert maddpg_ps.share_interval(0.0, 100, 1000, "linear", 1.0) == 100
@@ -105,6 +129,7 @@ def test_share_interval_schedule():
     assert maddpg_ps.share_interval(0.25, 100, 1000, "linear", 0.5) == 550
     assert maddpg_ps.share_interval(0.9, 100, 1000, "linear", 0.5) == 1000
     assert maddpg_ps.share_interval(0.5, 1000, 100, "linear", 1.0) == 550  # the other reading: shrinking
+    assert maddpg_ps.share_interval(0.5, 100, 50, "linear", 0.5) == 50  # the default ends, moving over half the run
 
 
 def test_mean_pairwise_distance():
@@ -161,6 +186,11 @@ def test_linear_schedule_ramps_from_one_share_per_evolution_to_two():
     assert 1.0 <= first <= 1.05 and 1.9 <= last <= 2.0
     # in total about the integral of 100/interval: 1000 * ln(2) / (1 - 1/2) = 1386
     assert abs(sum(counts) - 1386) < 10
+    # --share-schedule-fraction 0.5: two shares per evolution from halfway on
+    halfway = evolve([maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 0.5) for k in range(evolutions)])
+    assert (
+        sum(halfway[500:600]) / 100 == 2.0 and 1.75 <= sum(halfway[400:500]) / 100 < 1.9
+    )  # ignoring the fraction: 1.38, 1.29
 
 
 def test_aligned_critic_columns_swap_the_two_agents_slots():
@@ -191,7 +221,11 @@ def test_shared_optimizer_state_moves_like_the_parameters():
             optimizers["actor"][k].step()
     first = lambda k: optimizers["actor"][k].state[next(networks["actor"][k].parameters())]  # noqa: E731
     before = {k: {key: value.clone() for key, value in first(k).items()} for k in (0, 1)}
+    params_before = snapshot(networks)["actor"]
     maddpg_ps.share_within_class_(networks, [0, 1], 0, ("actor",), 0.95, 0.0, np.random.default_rng(0), optimizers=optimizers)
+    params_after = snapshot(networks)["actor"]  # the parameters move as without the moments: the receiver's
+    assert torch.equal(params_after[0], params_before[0])
+    assert torch.allclose(params_after[1], 0.95 * params_before[0] + 0.05 * params_before[1], atol=1e-6)
     for key in ("exp_avg", "exp_avg_sq"):
         assert torch.allclose(first(1)[key], 0.95 * before[0][key] + 0.05 * before[1][key], atol=1e-7)
         assert torch.equal(first(0)[key], before[0][key])

@@ -74,12 +74,18 @@ def test_replace_agent_action_other_layouts_drawn_now(algo):
     agent, batch = int(rng.integers(len(widths))), int(rng.integers(1, 9))
     start = sum(widths[:agent])
     joint = torch.tensor(rng.normal(size=(batch, sum(widths))), dtype=torch.float32)
-    policy = torch.tensor(rng.normal(size=(batch, widths[agent])), dtype=torch.float32)
+    policy = torch.tensor(rng.normal(size=(batch, widths[agent])), dtype=torch.float32, requires_grad=True)
     out = algo.replace_agent_action(joint, slice(start, start + widths[agent]), policy)
-    assert out.shape == joint.shape
+    assert isinstance(out, torch.Tensor) and out.shape == joint.shape
     for column in range(sum(widths)):
         inside = start <= column < start + widths[agent]
-        assert torch.equal(out[:, column], policy[:, column - start] if inside else joint[:, column]), (widths, agent, column)
+        expected = policy[:, column - start] if inside else joint[:, column]
+        assert torch.equal(out[:, column].detach(), expected.detach()), (widths, agent, column)
+    # the actor's gradient flows through its own columns ([L13]): a weight per column, back to the policy
+    weights = torch.tensor(rng.normal(size=sum(widths)), dtype=torch.float32)
+    (out * weights).sum().backward()
+    assert policy.grad is not None, "no gradient reaches the policy's action: is it detached?"
+    assert torch.allclose(policy.grad, weights[start : start + widths[agent]].expand(batch, -1))
 
 
 def test_actor_loss_hand_values(algo):
@@ -164,6 +170,61 @@ def test_gumbel_softmax_gradient_flows_to_logits(algo):
     logits = torch.zeros(4, 5, requires_grad=True)
     (algo.gumbel_softmax_sample(logits, (5,)) * torch.arange(5.0)).sum().backward()
     assert logits.grad.abs().sum() > 0
+
+
+LOGITS = torch.tensor([1.0, 2.0, 0.0, -1.0, 0.5, 3.0, 0.0, 1.0, 2.0])  # a leader's move (5) and say (4) parts
+
+
+def reference_gumbel_means(rows: int, seed: int) -> torch.Tensor:
+    """The mean of softmax(logits + g) per part over `rows` Gumbel draws g, from this test's own stream."""
+    generator = torch.Generator().manual_seed(seed)
+    gumbel = -torch.log(-torch.log(torch.rand(rows, 9, generator=generator)))
+    noisy = LOGITS + gumbel
+    return torch.cat([torch.softmax(noisy[:, :5], -1), torch.softmax(noisy[:, 5:], -1)], -1).mean(0)
+
+
+def test_gumbel_softmax_has_the_distribution_of_the_formula_per_part(algo):
+    """MADDPG [L5]: softmax(logits - log(-log u)) per action part, temperature 1. The draws are the
+    answer's own (F.gumbel_softmax per part is right too): over 40000 samples, each part sums to one,
+    its mean is the formula's (to 0.01), and each action comes out on top as often as softmax(logits)
+    says (the Gumbel-max property, to 0.01). Without noise: the per-part softmax."""
+    torch.manual_seed(11)
+    out = algo.gumbel_softmax_sample(LOGITS.expand(40000, 9).clone(), (5, 4))
+    assert isinstance(out, torch.Tensor) and out.shape == (40000, 9)
+    assert torch.allclose(out[:, :5].sum(-1), torch.ones(40000), atol=1e-5) and torch.allclose(
+        out[:, 5:].sum(-1), torch.ones(40000), atol=1e-5
+    )
+    assert torch.allclose(out.mean(0), reference_gumbel_means(200000, 5), atol=0.01), out.mean(0)
+    for part in (slice(0, 5), slice(5, 9)):
+        frequencies = torch.bincount(out[:, part].argmax(-1), minlength=part.stop - part.start) / 40000
+        assert torch.allclose(frequencies, torch.softmax(LOGITS[part], -1), atol=0.01), (part, frequencies)
+    noise_free = algo.gumbel_softmax_sample(LOGITS[None], (5, 4), noise=False)
+    expected = torch.cat([torch.softmax(LOGITS[:5], -1), torch.softmax(LOGITS[5:], -1)])[None]
+    assert torch.allclose(noise_free, expected, atol=1e-6)
+
+
+def test_gumbel_softmax_gradient_is_the_softmax_jacobian_per_part(algo):
+    """Gradients flow through the softmax of each part: for a sample y of a part, d(w . y)/dlogits =
+    y * (w - y . w), whatever the noise was. And the noise is the right way round: each action is on
+    top as often as softmax(logits) says, to 0.04 over 4000 samples (the sign flipped: 0.65 for 0.56)."""
+    torch.manual_seed(12)
+    logits = LOGITS.expand(4000, 9).clone().requires_grad_(True)
+    out = algo.gumbel_softmax_sample(logits, (5, 4))
+    weights = torch.linspace(-1.0, 2.0, 9)
+    (out * weights).sum().backward()
+    assert logits.grad is not None, "no gradient reaches the logits"
+    y = out.detach()
+    expected = torch.cat(
+        [
+            y[:, part] * (weights[part] - (y[:, part] * weights[part]).sum(-1, keepdim=True))
+            for part in (slice(0, 5), slice(5, 9))
+        ],
+        -1,
+    )
+    assert torch.allclose(logits.grad, expected, atol=1e-5)
+    for part in (slice(0, 5), slice(5, 9)):
+        frequencies = torch.bincount(y[:, part].argmax(-1), minlength=part.stop - part.start) / 4000
+        assert torch.allclose(frequencies, torch.softmax(LOGITS[part], -1), atol=0.04), (part, frequencies)
 
 
 def test_numpy_acting_equals_the_torch_actor(algo):
