@@ -515,9 +515,9 @@ def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> s
             )
     both = [e.name for e in exercises if len(scripts_defining(e.name, out)) == 2]
     commands = []
-    for exercise in exercises:  # -k NAME where every graded test's name holds the function's, else the tests
+    for exercise in exercises:  # the graded tests by name: `-k NAME` would also select tests that are not graded
         tests = Assignment(exercises, core=core).tests_of(exercise)
-        command = f"-k {exercise.name}" if all(exercise.name in node for node in tests) else " ".join(tests)
+        command = " ".join(tests)
         both_scripts = ", in both scripts" if len(scripts_defining(exercise.name, out)) == 2 else ""
         commands.append(f"    pytest {command}    # {exercise.name}'s tests, as graded{both_scripts}")
     return f"""# Your assignment
@@ -540,9 +540,11 @@ given, and a change elsewhere fails.
 
     pip install -r requirements.txt
 {chr(10).join(commands)}
-    pytest tests/test_units.py    # every step's tests
+    pytest tests/test_units.py tests/test_ps.py tests/test_policy_evolution.py    # every step's tests, graded or not
 
-A failing test names its script in brackets (`[maddpg]`, `[maddpg_ps]`) and shows the assertion.
+A failing test shows its assertion; a test that runs on both scripts also names the script in
+brackets (`[maddpg]`, `[maddpg_ps]`), and a test of one script says which in its name
+(`test_maddpg_ps_...`) or its file (`tests/test_ps.py`: maddpg_ps.py).
 
 ## Grading
 
@@ -880,6 +882,33 @@ def project_changed(teacher: Assignment, files: dict[str, str]) -> None:
             )
 
 
+def copy_folder(directory: str) -> tuple[str, str]:
+    """The folder that holds the copy's scripts: `directory`, or its one subfolder that does (an upload
+    zipped with a top folder), with a note saying so; else a KitError naming what is missing."""
+
+    def holds(folder: str) -> bool:
+        return any(os.path.isfile(os.path.join(folder, script)) for script in SCRIPTS)
+
+    if holds(directory):
+        return directory, ""
+    inside = [
+        os.path.join(directory, name) for name in sorted(os.listdir(directory)) if os.path.isdir(os.path.join(directory, name))
+    ]
+    holding = [folder for folder in inside if holds(folder)]
+    if len(holding) == 1:
+        return holding[0], f"graded the copy one folder down, in {os.path.basename(holding[0])}/"
+    raise KitError(
+        f"{directory!r} holds neither {' nor '.join(SCRIPTS)}"
+        + (f", nor does one of its folders ({len(holding)} do)" if holding else ", nor does a folder inside it")
+        + ": not a student copy"
+    )
+
+
+def failed_results_json(reason: str) -> dict:
+    """Gradescope's results.json for an upload that could not be graded: 0 points, the reason shown."""
+    return {"score": 0, "output": f"not graded: {reason}", "tests": []}
+
+
 def grade_copy(
     directory: str,
     teacher: Assignment | None,
@@ -892,9 +921,9 @@ def grade_copy(
     """Grade one copy. `teacher` (the manifest, or --functions) decides what is graded; without it
     the copy's assignment.json does, which a student can edit: the line before the table says so."""
     started = time.monotonic()
+    directory, found = copy_folder(directory)
     assignment, note = assignment_of(directory, teacher)
-    if not any(os.path.isfile(os.path.join(directory, script)) for script in SCRIPTS):
-        raise KitError(f"{directory!r} holds neither {' nor '.join(SCRIPTS)}: not a student copy")
+    note = "; ".join(part for part in (found, note) if part)
     exercises = assignment.exercises
     log = [note] if note else []
     if files is not None:
@@ -1049,9 +1078,11 @@ def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
     text = io.StringIO()
     writer = csv.writer(text)
     writer.writerow(["submission", "total", "max_score", *functions, LEARNING, "passed", "note"])
+    # a copy that could not be graded scores 0 of what the others could score
+    maximum = next((result.max_score for _, result, _ in graded if result is not None), "")
     for name, result, error in graded:
         if result is None:
-            writer.writerow([name, 0, "", *[""] * len(functions), "", "no", error])
+            writer.writerow([name, 0, maximum, *[""] * len(functions), "", "no", error])
             continue
         by_name = {item.name: item.score for item in result.scored}
         notes = [f"{item.name}: {item.output}" for item in result.scored if item.kind == "check" and not item.passed]
@@ -1094,6 +1125,8 @@ def cmd_grade(
         )
     if jobs < 1:
         raise KitError(f"--jobs must be >= 1, got {jobs}")
+    if os.name != "posix":  # each test gets its verdict's nonce through an inherited pipe (pass_fds)
+        raise KitError("grading needs Linux or macOS (a test's verdict comes back through a pipe Windows cannot hand on)")
     copies = copies_of(directories, submissions)
     if json_path and len(copies) > 1:
         raise KitError(
@@ -1109,9 +1142,13 @@ def cmd_grade(
     if files is not None:
         project_changed(teacher, files)
     if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
-        graded = [
-            (copies[0][0], grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files, verbose), "")
-        ]
+        try:
+            result = grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files, verbose)
+        except KitError as error:  # Gradescope still gets its results.json: 0 points, and why
+            if json_path:
+                write_atomically(json_path, json.dumps(failed_results_json(str(error)), indent=2) + "\n")
+            raise
+        graded = [(copies[0][0], result, "")]
         print(graded[0][1].log, flush=True)
     else:
         print(f"grading {len(copies)} copies, {min(jobs, len(copies))} at a time", flush=True)
@@ -1141,7 +1178,9 @@ def cmd_grade(
         passed = sum(result is not None and result.all_passed for _, result, _ in graded)
         print(f"{passed} of {len(copies)} copies passed fully")
     if json_path:
-        write_atomically(json_path, json.dumps(graded[0][1].results_json(), indent=2) + "\n")
+        ((_, result, error),) = graded
+        results = result.results_json() if result is not None else failed_results_json(error)
+        write_atomically(json_path, json.dumps(results, indent=2) + "\n")
     if csv_path:
         write_atomically(csv_path, scores_csv(graded))
     return 0 if all(result is not None and result.all_passed for _, result, _ in graded) else 1

@@ -277,7 +277,11 @@ def test_the_copy_has_a_readme_for_the_student(tmp_path):
     for script, name in (("maddpg.py", "critic_target"), ("maddpg_ps.py", "critic_target"), ("maddpg_ps.py", "shares_due")):
         line = assign.functions_of(str(out / script))[name].lineno
         assert f"{script}:{line}" in readme
-    assert "in both scripts" in readme and "pytest -k critic_target" in readme and "Change nothing but these bodies" in readme
+    assert (
+        "in both scripts" in readme
+        and "pytest tests/test_units.py::test_critic_target_hand_values" in readme
+        and "Change nothing but these bodies" in readme
+    )
     assert (out / "docs" / "implementation.md").exists() and "docs/implementation.md" in readme
     assert "## Implementation details" in readme  # what the scripts' first comment points to
 
@@ -440,6 +444,7 @@ def test_a_class_is_graded_in_parallel_into_one_csv(tmp_path):
         ("0", "", "no"),
     ]
     assert "not a student copy" in rows[3]["note"] and "== eve: error:" in result.stdout
+    assert rows[3]["max_score"] == rows[0]["max_score"] == "2"  # what the copy that could not be graded could score
     assert rows[0]["learning"] == ""  # --skip-training
 
     both = kit(
@@ -592,7 +597,7 @@ def test_the_readme_runs_each_functions_graded_tests(tmp_path):
     no test: no test's name holds the function's. The README gives a command per function that runs
     the tests it is graded by (under --core, the paper's part)."""
     out = tmp_path / "student"
-    names = ("critic_target", "gumbel_softmax_sample", SHARE)
+    names = ("critic_target", "gumbel_softmax_sample", SHARE, "policy_evolution")
     assert kit("make", "--functions", *names, "--core", "--out", str(out)).returncode == 0
     readme = (out / "README.md").read_text()
     for name in names:
@@ -600,10 +605,11 @@ def test_the_readme_runs_each_functions_graded_tests(tmp_path):
         args = shlex.split(line.split("#")[0])[1:]
         collected = pytest_in(out, ["--collect-only", *args]).stdout.splitlines()
         graded = assign.Assignment([assign.BY_NAME[name]], core=True).tests_of(assign.BY_NAME[name])
-        assert {test.split("[")[0] for test in collected if "::" in test} >= set(graded), (name, line, collected[-3:])
+        # exactly the graded tests (their instances per script): no test that is not graded
+        assert {test.split("[")[0] for test in collected if "::" in test} == set(graded), (name, line, collected[-3:])
         if name == SHARE:
             assert not any("share_noise" in test for test in collected)
-    assert "pytest -k critic_target" in readme
+    assert "pytest -k" not in readme  # -k NAME selects tests that are not graded too (policy_evolution's)
 
 
 # ---------------------------------------------------------------- the graded tests against answers (issue 28)
@@ -814,3 +820,43 @@ def test_the_graded_tests_fail_wrong_answers_and_pass_right_ones(function, modul
         assert failed >= 1, f"a wrong answer ({what}) gets full marks: {summary}"
     else:
         assert passed == 0, f"a wrong answer ({what}) gets partial credit: {summary}\n" + done.stdout[-3000:]
+
+
+def test_an_upload_that_is_not_a_copy_still_gets_its_results_json(tmp_path):
+    """Gradescope shows "autograder failed" without a results.json: an upload that is not a copy gets
+    one, 0 points and the reason, for one copy and under --submissions alike, and no traceback."""
+    upload = tmp_path / "upload"
+    upload.mkdir()
+    (upload / "notes.txt").write_text("my answers are in the other zip")
+    results = tmp_path / "results.json"
+    one = kit("grade", str(upload), "--functions", "critic_loss", "--skip-training", "--json", str(results))
+    assert one.returncode == 2 and "Traceback" not in one.stderr and one.stderr.startswith("error: ")
+    written = json.loads(results.read_text())
+    assert written["score"] == 0 and written["tests"] == [] and "not a student copy" in written["output"]
+    submitted = tmp_path / "class"
+    (submitted / "eve").mkdir(parents=True)
+    results.unlink()
+    many = kit(
+        "grade", "--submissions", str(submitted), "--functions", "critic_loss", "--skip-training", "--json", str(results)
+    )
+    assert many.returncode == 1 and "Traceback" not in many.stderr, many.stderr
+    written = json.loads(results.read_text())
+    assert written["score"] == 0 and "not a student copy" in written["output"]
+
+
+def test_a_copy_zipped_with_its_top_folder_is_graded_one_folder_down(tmp_path):
+    hw = tmp_path / "hw"
+    assert kit("make", "--functions", "critic_loss", "--out", str(hw)).returncode == 0
+    upload = tmp_path / "upload"
+    shutil.copytree(hw, upload / "hw-alice")
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        shutil.copy(os.path.join(ROOT, script), upload / "hw-alice" / script)
+    graded = kit("grade", str(upload), "--functions", "critic_loss", "--skip-training")
+    assert graded.returncode == 0, graded.stdout + graded.stderr
+    assert "graded the copy one folder down, in hw-alice/" in graded.stdout
+
+
+def test_grading_on_windows_is_one_line(monkeypatch, tmp_path):
+    monkeypatch.setattr(assign.os, "name", "nt")
+    with pytest.raises(assign.KitError, match="grading needs Linux or macOS"):
+        assign.cmd_grade([str(tmp_path)], training=False, functions=["critic_loss"])
