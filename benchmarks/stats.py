@@ -30,6 +30,7 @@ PAPER_TIME_SAVING = {
     "fig4_worldcomm": 14.0,
     "fig67_spread_n2": 5.8,
     "fig67_spread_n4": 19.9,
+    "card60k": 19.9,
     "fig67_spread_n5": 22.0,
 }
 
@@ -459,6 +460,22 @@ REMEDY_CONDITIONS = [
         team=True,
         paired=False,
         short="60000 ep, shared reward, optimizer state",
+    ),
+    Condition(
+        "the card's command: N=4, mpe2 reward, the paper's 60000 episodes, both (the default)",
+        "card60k",
+        "card60k",
+        n_agents=4,
+        short="card's command",
+    ),
+    Condition(
+        "the card's command, --share-optimizer-state alone (critics as sent)",
+        "card60k",
+        "card60k",
+        n_agents=4,
+        paired=False,
+        ps_label="MADDPG-PS --share-optimizer-state",
+        short="card's command, optimizer state",
     ),
 ]
 GAP_METRICS = {
