@@ -281,22 +281,35 @@ def gap_series(
     return {seed: tuple(np.array(column) for column in zip(*sorted(p))) for seed, p in points.items()}
 
 
-def long_run_panels(axes, rows: list[dict], experiment: str, title: str) -> None:
-    """A 60000-episode experiment on two axes: MADDPG and MADDPG-PS, the shared reward per agent
-    as a 1000-episode running mean (mean over seeds, 95% t band), against episodes and against
-    training seconds."""
-    for label in ("MADDPG", "MADDPG-PS"):
-        series = gap_series(rows, experiment, label, 3.0)
+def long_run_panels(
+    axes,
+    rows: list[dict],
+    experiment: str,
+    title: str,
+    labels: tuple[tuple[str, str, str], ...] = (
+        ("MADDPG", "MADDPG", COLORS["MADDPG"]),
+        ("MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"]),
+    ),
+    scale: float = 3.0,
+    ylabel: str = "shared reward / 3, last-1000-episode mean",
+) -> None:
+    """A 60000-episode experiment on two axes: each (run label, legend, colour) of `labels`, the return
+    per agent (the curves' return over `scale`: the shared reward's team sum over its 3 agents) as a
+    1000-episode running mean (mean over seeds, 95% t band), against episodes and against training seconds."""
+    for run_label, label, color in labels:
+        series = gap_series(rows, experiment, run_label, scale)
+        if not series:
+            continue
         episodes = next(iter(series.values()))[0]
         smooth = lambda v: np.convolve(v, np.ones(10) / 10, mode="valid")  # noqa: E731  (1000 episodes)
-        mean_band(axes[0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, COLORS[label])
+        mean_band(axes[0], episodes[9:], [smooth(r) for _, r, _ in series.values()], label, color)
         # from the first time every seed has a 1000-episode mean to the last time every seed has one
         grid = np.linspace(max(s[9] for _, _, s in series.values()), min(s[-1] for _, _, s in series.values()), 300)
-        mean_band(axes[1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, COLORS[label])
+        mean_band(axes[1], grid, [np.interp(grid, s[9:], smooth(r)) for _, r, s in series.values()], label, color)
     axes[0].set_xlabel("episode")
     axes[1].set_xlabel("training seconds (this machine, two runs at a time)")
     for ax in axes:
-        ax.set_ylabel("shared reward / 3, last-1000-episode mean")
+        ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=10)
         ax.legend(fontsize=8)
 
@@ -310,6 +323,29 @@ def plot_default_60k(out_name: str = "spread60k_default.png") -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
     long_run_panels(axes, rows, "remedy_spread60k_team", "navigation N=3, the original's shared reward")
     fig.suptitle("MADDPG-PS's default (both remedies) at the paper's 60000 episodes, beside its own MADDPG runs", fontsize=11)
+    fig.tight_layout()
+    out = os.path.join(RESULTS, out_name)
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+def plot_card60k(out_name: str = "card60k.png") -> None:
+    """The card's command (simple_spread N=4, mpe2 reward, 60000 episodes) beside MADDPG, with the
+    optimizer state alone: the second rule's runs (docs/results.md)."""
+    rows = read_csv("curves.csv")
+    if not all(gap_series(rows, "card60k", label, 1.0) for label in ("MADDPG", "MADDPG-PS")):
+        print(f"skip {out_name}: no card60k curves in curves.csv")
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
+    labels = (
+        ("MADDPG", "MADDPG", COLORS["MADDPG"]),
+        ("MADDPG-PS", "MADDPG-PS, the default", COLORS["MADDPG-PS"]),
+        ("MADDPG-PS --share-optimizer-state", "MADDPG-PS, the optimizer state alone", "tab:red"),
+    )
+    long_run_panels(
+        axes, rows, "card60k", "navigation N=4, mpe2's reward", labels, 1.0, "return per agent, last-1000-episode mean"
+    )
+    fig.suptitle("The card's command at the paper's 60000 episodes, beside MADDPG", fontsize=11)
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
@@ -610,6 +646,7 @@ if __name__ == "__main__":
     plot_ablation()
     plot_gap()
     plot_default_60k()
+    plot_card60k()
     plot_mechanism()
     plot_mechanism("mechanism_worldcomm", "mechanism_worldcomm.png", "chasing, the good agents")
     plot_reading_curves(
