@@ -14,7 +14,7 @@ from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, summary_of
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 import fingerprint  # noqa: E402
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.numerics]  # apart from the default run, which must stay under 10 minutes
 CAPS = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")
 
 
