@@ -700,25 +700,34 @@ READING_CONDITIONS = [  # (key, condition, class, {reading: (MADDPG-PS experimen
 ]
 
 
+def final_return_difference(
+    rows: list[dict], runs: tuple[str, str, str], class_name: str, per_agent: float = 1.0
+) -> dict | None:
+    """welch(MADDPG, MADDPG-PS) of the final return of `class_name` (over `per_agent`), for `runs` =
+    (MADDPG-PS experiment, its label, MADDPG experiment), with the seeds of each; None below two seeds a side."""
+    ps_experiment, ps_label, maddpg_experiment = runs
+    ps = [
+        float(r[f"final_return_{class_name}"]) / per_agent
+        for r in rows
+        if (r["experiment"], r["label"]) == (ps_experiment, ps_label)
+    ]
+    maddpg = [
+        float(r[f"final_return_{class_name}"]) / per_agent
+        for r in rows
+        if (r["experiment"], r["label"]) == (maddpg_experiment, "MADDPG")
+    ]
+    return {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))} if len(ps) >= 2 and len(maddpg) >= 2 else None
+
+
 def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both
     sides have at least two seeds."""
-    out = {}
-    for _, condition, class_name, readings in READING_CONDITIONS:
-        for reading, (ps_experiment, ps_label, maddpg_experiment) in readings.items():
-            ps = [
-                float(r[f"final_return_{class_name}"])
-                for r in rows
-                if r["experiment"] == ps_experiment and r["label"] == ps_label
-            ]
-            maddpg = [
-                float(r[f"final_return_{class_name}"])
-                for r in rows
-                if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"
-            ]
-            if len(ps) >= 2 and len(maddpg) >= 2:
-                out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
-    return out
+    cells = {
+        (condition, reading): final_return_difference(rows, runs, class_name)
+        for _, condition, class_name, readings in READING_CONDITIONS
+        for reading, runs in readings.items()
+    }
+    return {key: cell for key, cell in cells.items() if cell is not None}
 
 
 def chosen_reading(differences: dict[tuple[str, str], dict]) -> tuple[str | None, dict[str, str]]:
@@ -845,23 +854,12 @@ def second_rule_runs(class_name: str, env_reward: tuple[str, str], runs: dict[st
 def second_rule_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both sides
     have at least two seeds."""
-    out = {}
-    for key, condition, class_name, env_reward, runs in SECOND_RULE_CONDITIONS:
-        n = SECOND_RULE_PER_AGENT.get(key, 1)
-        for reading, (ps_experiment, ps_label, maddpg_experiment) in second_rule_runs(class_name, env_reward, runs).items():
-            ps = [
-                float(r[f"final_return_{class_name}"]) / n
-                for r in rows
-                if r["experiment"] == ps_experiment and r["label"] == ps_label
-            ]
-            maddpg = [
-                float(r[f"final_return_{class_name}"]) / n
-                for r in rows
-                if r["experiment"] == maddpg_experiment and r["label"] == "MADDPG"
-            ]
-            if len(ps) >= 2 and len(maddpg) >= 2:
-                out[(condition, reading)] = {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))}
-    return out
+    cells = {
+        (condition, reading): final_return_difference(rows, cell_runs, class_name, SECOND_RULE_PER_AGENT.get(key, 1))
+        for key, condition, class_name, env_reward, runs in SECOND_RULE_CONDITIONS
+        for reading, cell_runs in second_rule_runs(class_name, env_reward, runs).items()
+    }
+    return {key: cell for key, cell in cells.items() if cell is not None}
 
 
 def second_rule(differences: dict[tuple[str, str], dict]) -> tuple[str | None, dict[str, str], bool]:
