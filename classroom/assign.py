@@ -889,7 +889,7 @@ def copy_folder(directory: str) -> tuple[str, str]:
     def holds(folder: str) -> bool:
         return any(os.path.isfile(os.path.join(folder, script)) for script in SCRIPTS)
 
-    if holds(directory):
+    if holds(directory) or not os.path.isdir(directory):  # a folder that is not there: assignment_of says so
         return directory, ""
     inside = [
         os.path.join(directory, name) for name in sorted(os.listdir(directory)) if os.path.isdir(os.path.join(directory, name))
