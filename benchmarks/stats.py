@@ -719,6 +719,17 @@ def final_return_difference(
     return {**welch(maddpg, ps), "seeds": (len(ps), len(maddpg))} if len(ps) >= 2 and len(maddpg) >= 2 else None
 
 
+def difference_cell(cell: dict | None) -> str:
+    """A rule table's cell: the difference, its 95% interval, p and the seeds; bold when wholly below zero."""
+    if cell is None:
+        return "not run"
+    text = (
+        f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
+        f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})"
+    )
+    return f"**{text}**" if cell["high"] < 0 else text
+
+
 def reading_differences(rows: list[dict]) -> dict[tuple[str, str], dict]:
     """{(condition, reading): welch(MADDPG, MADDPG-PS) of the final return per agent}, where both
     sides have at least two seeds."""
@@ -767,15 +778,7 @@ def reading_lines(rows: list[dict]) -> list[str]:
     for _, condition, _, _ in READING_CONDITIONS:
         cells = []
         for reading in READING_NAMES:
-            cell = differences.get((condition, reading))
-            if cell is None:
-                cells.append("not run")
-                continue
-            text = (
-                f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
-                f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})"
-            )
-            cells.append(f"**{text}**" if cell["high"] < 0 else text)
+            cells.append(difference_cell(differences.get((condition, reading))))
         lines.append(f"| {condition} | " + " | ".join(cells) + " |")
     default, verdicts = chosen_reading(differences)
     lines += [""] + [f"- {reading}: {verdict}" for reading, verdict in verdicts.items()]
@@ -911,15 +914,7 @@ def second_rule_lines(rows: list[dict]) -> list[str]:
     for _, condition, class_name, (env_id, reward), _ in SECOND_RULE_CONDITIONS:
         cells = []
         for reading in SECOND_RULE_READINGS:
-            cell = differences.get((condition, reading))
-            if cell is None:
-                cells.append("not run")
-                continue
-            text = (
-                f"{cell['diff']:+.2f} [{cell['low']:+.2f}, {cell['high']:+.2f}], "
-                f"p {'< 0.001' if cell['p'] < 0.001 else format(cell['p'], '.3f')} ({cell['seeds'][0]}+{cell['seeds'][1]})"
-            )
-            cells.append(f"**{text}**" if cell["high"] < 0 else text)
+            cells.append(difference_cell(differences.get((condition, reading))))
         slots = "as sent" if mpe_utils.class_rewards_shared(env_id, class_name, reward) else "aligned"
         lines.append(f"| {condition} | {slots} | " + " | ".join(cells) + " |")
     winner, verdicts, final = second_rule(differences)
