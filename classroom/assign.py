@@ -36,13 +36,14 @@ import math
 import os
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import NoReturn
+from typing import Callable, NoReturn
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = ("maddpg.py", "maddpg_ps.py")
@@ -271,6 +272,7 @@ class Assignment:
     exercises: list[Exercise]
     points: dict[str, float] = field(default_factory=dict)  # function name, or LEARNING: its points (default 1)
     core: bool = False  # make --core: the paper's part of each function that has one, the rest given
+    visibility: dict[str, str] = field(default_factory=dict)  # make --visibility: Gradescope's, per part
 
     def points_of(self, name: str) -> float:
         return self.points.get(name, 1.0)
@@ -495,7 +497,75 @@ def change_outside_exercises(student: str, reference: str, exercises: list[Exerc
     return "changed outside the exercise bodies (top-level statements added or removed)"
 
 
-def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> str:
+# What an answer's body may reach: torch, numpy and math, its arguments and the script's own functions
+# and classes. Not the interpreter or the machine (imports of anything else, the script's other modules,
+# os/sys/gc and their like as attributes, eval/exec/open/getattr, dunder and private attributes): every
+# way found to forge a pass from inside the test process goes through one of them (docs/teaching.md).
+ANSWER_MODULES = {"torch", "np", "numpy", "nn", "F", "math", "functools", "itertools", "time"}
+IMPORTABLE = {"math", "numpy", "torch", "torch.nn", "torch.nn.functional", "torch.distributions", "itertools", "functools"}
+REACHING_NAMES = {
+    "__import__", "eval", "exec", "compile", "open", "globals", "locals", "vars", "getattr", "setattr", "delattr",
+    "breakpoint", "input", "exit", "quit", "help", "memoryview", "__builtins__", "__loader__", "__spec__", "type",
+}  # fmt: skip
+REACHING_ATTRIBUTES = {
+    "os", "sys", "gc", "builtins", "importlib", "inspect", "subprocess", "signal", "ctypes", "resource", "shutil",
+    "socket", "pathlib", "threading", "multiprocessing", "pickle", "marshal", "types", "runpy", "mmap", "atexit",
+    "faulthandler", "traceback", "tempfile", "glob", "io", "testing", "cpp_extension", "ops", "library", "hub", "jit", "load",
+    "save", "fromfile", "tofile", "lib", "ctypeslib", "f2py", "distributed", "package", "compiler", "modules",
+}  # fmt: skip
+
+
+def reaches_outside(source: str, exercises: list[Exercise]) -> str | None:
+    """Where an exercise body in `source` reaches beyond what an answer needs (ANSWER_MODULES, its
+    arguments, the script's own functions), as one line naming the function, the line and what; None
+    when none does."""
+    tree = ast.parse(source)
+    modules = set()  # the script's top-level names bound to modules, beyond the answer's
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            modules |= {(alias.asname or alias.name).split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):  # `from mpe_utils import ConfigError`: a module's part
+            modules |= {alias.asname or alias.name for alias in node.names}
+    modules -= ANSWER_MODULES
+    names = {exercise.name for exercise in exercises}
+    for function in tree.body:
+        if not (isinstance(function, ast.FunctionDef) and function.name in names):
+            continue
+        body = function.body[1:] if ast.get_docstring(function) is not None else function.body
+        for node in (inner for statement in body for inner in ast.walk(statement)):
+            what = None
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                imported = [node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                outside = [name for name in imported if name not in IMPORTABLE]
+                what = f"import {outside[0]}" if outside else None
+            elif isinstance(node, (ast.Global, ast.Nonlocal)):
+                what = f"{type(node).__name__.lower()} {', '.join(node.names)}"
+            elif isinstance(node, ast.ClassDef):  # an object of its own could answer any comparison
+                what = f"class {node.name}"
+            elif isinstance(node, ast.Name) and (node.id in REACHING_NAMES or node.id in modules):
+                what = node.id
+            elif isinstance(node, ast.Attribute) and (
+                node.attr in REACHING_ATTRIBUTES or (node.attr.startswith("_") and not node.attr.startswith("_foreach_"))
+            ):
+                what = f".{node.attr}"
+            elif isinstance(node, (ast.Assign, ast.AugAssign, ast.AnnAssign, ast.Delete)):
+                targets = node.targets if isinstance(node, (ast.Assign, ast.Delete)) else [node.target]
+                for target in (inner for t in targets for inner in ast.walk(t)):
+                    if isinstance(target, ast.Attribute):
+                        root = target.value
+                        while isinstance(root, (ast.Attribute, ast.Subscript)):
+                            root = root.value
+                        if isinstance(root, ast.Name) and (root.id in ANSWER_MODULES or root.id in modules):
+                            what = f"an assignment to {ast.unparse(target)}"
+            if what is not None:
+                return (
+                    f"{function.name} reaches beyond what an answer needs at line {node.lineno} ({what}): an answer uses "
+                    "torch, numpy, math, its arguments and the script's own functions"
+                )
+    return None
+
+
+def student_readme(exercises: list[Exercise], out: str, core: bool = False, visibility: dict | None = None) -> str:
     """The copy's README: what to write and where, how to test it, how it is graded."""
     rows, given = [], []
     for exercise in exercises:
@@ -519,6 +589,10 @@ def student_readme(exercises: list[Exercise], out: str, core: bool = False) -> s
         tests = Assignment(exercises, core=core).tests_of(exercise)
         command = " ".join(tests)
         both_scripts = ", in both scripts" if len(scripts_defining(exercise.name, out)) == 2 else ""
+        when = (visibility or {}).get(exercise.name, "visible")
+        if when != "visible":  # Gradescope shows its result later: its tests are not named here
+            commands.append(f"    # {exercise.name}: graded by tests whose results you see {when.replace('_', ' ')}")
+            continue
         commands.append(f"    pytest {command}    # {exercise.name}'s tests, as graded{both_scripts}")
     return f"""# Your assignment
 
@@ -534,7 +608,11 @@ equation; the body now raises `NotImplementedError`.
 {chr(10).join(given)}
 
 Change nothing but these bodies: grading compares the rest of both scripts with the copy you were
-given, and a change elsewhere fails.
+given, and a change elsewhere fails. In a body, use torch, numpy (`np`), `math`, the arguments and
+the script's own functions and classes: a body that imports anything else, reaches the interpreter
+or the machine (`os`, `sys`, `gc`, `open`, `eval`, `exec`, `getattr`, `globals`, `type`), uses a
+private or `__dunder__` attribute (torch's `_foreach_` functions are fine) or defines a class of
+its own scores 0, and the grade names the line.
 
 ## Testing your work
 
@@ -582,6 +660,26 @@ def parse_points(specs: list[str], exercises: list[Exercise]) -> dict[str, float
         seen.add(name)
         points[name] = number
     return {name: int(value) if value == int(value) else value for name, value in points.items()}
+
+
+VISIBILITIES = ("hidden", "after_due_date", "after_published", "visible")  # Gradescope's, per test
+
+
+def parse_visibility(specs: list[str], exercises: list[Exercise]) -> dict[str, str]:
+    """make --visibility NAME=WHEN ...: when the student sees a part's result on Gradescope (its
+    default, `visible`, unless given)."""
+    names = [exercise.name for exercise in exercises]
+    visibility = {}
+    for spec in specs:
+        name, equals, when = spec.partition("=")
+        if not equals or when not in VISIBILITIES:
+            raise KitError(f"--visibility {spec}: write NAME=WHEN, WHEN one of {', '.join(VISIBILITIES)}")
+        if name not in [*names, LEARNING]:
+            raise KitError(f"--visibility {spec}: {name} is not among --functions ({' '.join(names)}) nor {LEARNING}")
+        if name in visibility:
+            raise KitError(f"--visibility names {name} twice")
+        visibility[name] = when
+    return visibility
 
 
 def manifest_path_for(out: str, manifest: str | None) -> str:
@@ -632,13 +730,20 @@ def write_json_atomically(path: str, value: object) -> None:
 
 
 def cmd_make(
-    names: list[str], out: str, points_specs: list[str] | None = None, manifest: str | None = None, core: bool = False
+    names: list[str],
+    out: str,
+    points_specs: list[str] | None = None,
+    manifest: str | None = None,
+    core: bool = False,
+    visibility_specs: list[str] | None = None,
 ) -> None:
     exercises = check_names(names)
     core = check_core(exercises, core)
     points = parse_points(points_specs or [], exercises)
+    visibility = parse_visibility(visibility_specs or [], exercises)
     check_out(out, create=False)
     manifest = manifest_path_for(out, manifest)
+    autograder = autograder_path_for(manifest)
     check_out(out)
     try:
         copy_project(out)
@@ -649,30 +754,97 @@ def cmd_make(
             with open(path, "w") as f:
                 f.write(source)
         with open(os.path.join(out, "README.md"), "w") as f:
-            f.write(student_readme(exercises, out, core))
+            f.write(student_readme(exercises, out, core, visibility))
         with open(os.path.join(out, "assignment.json"), "w") as f:
             json.dump({"functions": [exercise.name for exercise in exercises], "core": core}, f, indent=2)
         # the teacher's record: what was set, what each part counts, and what make wrote
-        write_json_atomically(
-            manifest,
-            {
-                "copy": os.path.abspath(out),
-                "functions": [e.name for e in exercises],
-                "core": core,
-                "points": points,
-                "scoring": SCORING,
-                "files": files_of(out),
-            },
-        )
+        record = {
+            "copy": os.path.abspath(out),
+            "functions": [e.name for e in exercises],
+            "core": core,
+            "points": points,
+            **({"visibility": visibility} if visibility else {}),
+            "scoring": SCORING,
+            "files": files_of(out),
+        }
+        write_json_atomically(manifest, record)
+        write_autograder(autograder, record)
     except (OSError, KitError) as error:  # nothing half-written: the folder was new or empty
         shutil.rmtree(out, ignore_errors=True)
+        for path in (manifest, autograder):
+            if os.path.exists(path):
+                os.remove(path)
         raise KitError(f"cannot write the copy to {out}: {getattr(error, 'strerror', None) or error}") from None
     written = [f"{e.name} (the paper's part; the rest given)" if core and e.core else e.name for e in exercises]
     print(
         f"wrote a student copy to {out}: {', '.join(written)} to write; "
         f"the teacher manifest (functions, points, the files' sha256; keep it from the students) to {manifest}; "
+        f"Gradescope's autograder (upload it as the assignment's autograder; it holds the reference) to {autograder}; "
         f"grade it with: python classroom/assign.py grade {out} --manifest {manifest}"
     )
+
+
+def autograder_path_for(manifest: str) -> str:
+    """Gradescope's autograder zip, beside the manifest: hw1.teacher.json -> hw1.autograder.zip."""
+    stem = manifest[: -len(".teacher.json")] if manifest.endswith(".teacher.json") else os.path.splitext(manifest)[0]
+    path = stem + ".autograder.zip"
+    if os.path.exists(path):
+        raise KitError(f"the autograder {path} exists; remove it or name another manifest with --manifest")
+    return path
+
+
+SETUP_SH = """#!/usr/bin/env bash
+# Gradescope runs this once, as root, when it builds the autograder's image (its Ubuntu base image):
+# Python, util-linux's unshare (each graded test runs in namespaces of its own), the kit's pins.
+set -euo pipefail
+cd "$(dirname "$0")"
+apt-get update -qq
+apt-get install -y -qq python3 python3-venv python3-pip util-linux > /dev/null
+python3 -m venv /autograder/kit-venv
+# the CPU build of torch (else pip takes a CUDA build of several GB)
+/autograder/kit-venv/bin/pip install -q torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
+/autograder/kit-venv/bin/pip install -q -r requirements.txt
+"""
+RUN_AUTOGRADER = """#!/usr/bin/env bash
+# Gradescope runs this for each submission: the upload is in $AUTOGRADER/submission (a copy, or a
+# folder holding one), the grade goes to $AUTOGRADER/results/results.json. A run on your machine:
+#   AUTOGRADER=/tmp/ag KIT_PYTHON=python KIT_GRADE_ARGS=--skip-training bash run_autograder
+AUTOGRADER="${AUTOGRADER:-/autograder}"
+PYTHON="${KIT_PYTHON:-$AUTOGRADER/kit-venv/bin/python}"
+cd "$AUTOGRADER/source" || exit 1
+mkdir -p "$AUTOGRADER/results"
+# KIT_GRADE_ARGS: more of grade's flags (--skip-training, --test-seconds 300, --memory-mb 6000)
+# shellcheck disable=SC2086
+"$PYTHON" classroom/assign.py grade "$AUTOGRADER/submission" --manifest teacher.json \\
+    --json "$AUTOGRADER/results/results.json" ${KIT_GRADE_ARGS:-}
+status=$?
+# 0 (all passed) and 1 (not all) are grades; 2 (not a copy) still wrote results.json with the reason
+[ -f "$AUTOGRADER/results/results.json" ] && exit 0
+exit "$status"
+"""
+
+
+def write_autograder(path: str, record: dict) -> None:
+    """Gradescope's autograder zip: setup.sh and run_autograder at its top (Gradescope's format), the
+    kit with the reference scripts and their tests, and the manifest as teacher.json."""
+    import zipfile
+
+    with tempfile.TemporaryDirectory(prefix="kit-autograder-") as staging:
+        copy_project(staging)  # the kit (classroom/) comes with it
+        with open(os.path.join(staging, "teacher.json"), "w") as f:
+            json.dump(record, f, indent=2)
+        partial = path + ".partial"
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+            for name, text in (("setup.sh", SETUP_SH), ("run_autograder", RUN_AUTOGRADER)):
+                info = zipfile.ZipInfo(name)
+                info.external_attr = 0o100755 << 16  # executable, as Gradescope runs them
+                info.compress_type = zipfile.ZIP_DEFLATED
+                archive.writestr(info, text)
+            for folder, _, files in sorted(os.walk(staging)):
+                for name in sorted(files):
+                    full = os.path.join(folder, name)
+                    archive.write(full, os.path.relpath(full, staging))
+        os.replace(partial, path)
 
 
 SCORING = (
@@ -682,58 +854,242 @@ SCORING = (
 )
 
 
-VERDICT_PLUGIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kit_verdict.py")
+KIT_FILES = ("kit_verdict.py", "kit_launch.py")  # the grader's pytest plugin and the test's launcher
+KIT_FOLDER = os.path.dirname(os.path.abspath(__file__))
+MEMORY_MB = 4096  # grade --memory-mb: each test's address space (a training run needs about 1.5 GB)
 
 
-def run_pytest(directory: str, node: str, timeout: float, verbose: bool = False) -> tuple[bool, str, str]:
+@dataclass(frozen=True)
+class Sandbox:
+    """How each graded test is started: `prefix` before the launcher (unshare's namespaces), or none,
+    and why not (a note the grade prints once)."""
+
+    prefix: tuple[str, ...]
+    note: str = ""
+
+
+def sandbox_probe(prefix: list[str]) -> str:
+    """'' when `prefix` starts the launcher in namespaces where a read-only folder cannot be written, a
+    hidden one is empty and no other process is seen; else what went wrong."""
+    with tempfile.TemporaryDirectory(prefix="kit-probe-") as probe:
+        shown, hidden = os.path.join(probe, "shown"), os.path.join(probe, "hidden")
+        os.makedirs(shown), os.makedirs(hidden)
+        open(os.path.join(hidden, "reference"), "w").close()
+        check = (
+            "import os, sys\n"
+            f"try:\n    open({os.path.join(shown, 'x')!r}, 'w')\n    sys.exit('a read-only folder was written')\n"
+            "except OSError:\n    pass\n"
+            f"assert not os.listdir({hidden!r}), 'a hidden folder shows its files'\n"
+            "assert os.getppid() == 1, 'the launcher is not the first process of its namespace'\n"
+            "assert sorted(int(p) for p in os.listdir('/proc') if p.isdigit()) == [1, os.getpid()], 'other processes seen'\n"
+        )
+        launcher = [sys.executable, os.path.join(KIT_FOLDER, "kit_launch.py"), "0", "--read-only", shown, "--hide", hidden]
+        try:
+            done = subprocess.run(
+                [*prefix, *launcher, "--", sys.executable, "-c", check],
+                capture_output=True,
+                text=True,
+                timeout=60,
+                env={**os.environ, "KIT_VERDICT_FD": "-1"},
+            )
+        except (OSError, subprocess.TimeoutExpired) as error:
+            return str(error)
+        return "" if done.returncode == 0 else (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+
+
+_SANDBOX: dict[bool, Sandbox] = {}
+
+
+def sandbox(wanted: bool = True) -> Sandbox:
+    """The namespaces each test runs in (Linux, with util-linux's unshare: as root, or as a user in a
+    user namespace of their own), probed once; without them (macOS, a container that forbids them,
+    grade --no-sandbox) the launcher alone, and a note that says what that leaves open."""
+    if wanted not in _SANDBOX:
+        if not wanted:
+            reason = "grade --no-sandbox"
+        elif not sys.platform.startswith("linux") or shutil.which("unshare") is None:
+            reason = "it needs Linux's unshare (util-linux)"
+        else:
+            prefix = ["unshare", "--pid", "--fork", "--mount-proc", "--net"]
+            if os.geteuid() != 0:
+                prefix[1:1] = ["--user", "--map-root-user"]
+            reason = sandbox_probe(prefix)
+            if not reason:
+                _SANDBOX[wanted] = Sandbox(tuple(prefix))
+                return _SANDBOX[wanted]
+            reason = f"unshare failed here: {reason}"
+        _SANDBOX[wanted] = Sandbox(
+            (),
+            f"note: the tests run without a sandbox ({reason}): each still gets a fresh copy of the tests, its own "
+            "process group and a memory cap, but an answer could signal the grader, write its test folder and read "
+            'the reference on this machine; see docs/teaching.md, "What the kit protects against"',
+        )
+    return _SANDBOX[wanted]
+
+
+def hidden_paths(uploaded: str | None) -> list[str]:
+    """What a test must not read: each entry of the grader's checkout (the reference bodies, its git
+    history, the kit's own tests) except one that holds the interpreter (a venv inside the checkout),
+    and the folder the copy was uploaded to (a class's other copies beside it)."""
+    keep = {os.path.realpath(path) for path in (sys.prefix, sys.base_prefix, os.path.dirname(sys.executable))}
+    hidden = []
+    for name in sorted(os.listdir(ROOT)):
+        path = os.path.realpath(os.path.join(ROOT, name))
+        if not any(kept == path or kept.startswith(path + os.sep) for kept in keep):
+            hidden.append(path)
+    if uploaded is not None:
+        hidden.append(os.path.realpath(uploaded))
+    return hidden
+
+
+def set_writable(folder: str, writable: bool) -> None:
+    """The fallback's read-only (no sandbox): no write bit on the test's copy (root ignores it)."""
+    for path, _, files in os.walk(folder):
+        os.chmod(path, 0o755 if writable else 0o555)
+        for name in files:
+            os.chmod(os.path.join(path, name), 0o644 if writable else 0o444)
+
+
+def run_pytest(
+    directory: str,
+    node: str,
+    timeout: float,
+    verbose: bool = False,
+    box: Sandbox = Sandbox(()),
+    memory_mb: float = MEMORY_MB,
+    uploaded: str | None = None,
+) -> tuple[bool, str, str]:
     """One pytest node id against `directory`'s code, in its own process: whether it passed, what
     failed and why, and (verbose) its whole output. Passed means that the grader's plugin
-    (kit_verdict.py) wrote this call's nonce with every test phase passed, not the exit status."""
+    (kit_verdict.py) wrote this call's nonce with every test phase passed, not the exit status.
+
+    Each test gets a fresh copy of `directory` (a test that rewrites a conftest changes only its
+    own), read-only, and the launcher (kit_launch.py) in `box`'s namespaces, with a memory cap, in a
+    process group of its own that is killed when the test ends."""
     nonce = secrets.token_hex(16)
-    with tempfile.TemporaryDirectory(prefix="kit-verdict-") as private:
-        shutil.copy(VERDICT_PLUGIN, private)
-        verdict_path = os.path.join(private, "verdict.json")
+    with tempfile.TemporaryDirectory(prefix="kit-test-") as fresh:
+        copy, private, out, home = (os.path.join(fresh, name) for name in ("copy", "kit", "out", "home"))
+        shutil.copytree(directory, copy)
+        os.makedirs(private), os.makedirs(out), os.makedirs(home)
+        for name in KIT_FILES:
+            shutil.copy(os.path.join(KIT_FOLDER, name), private)
+        verdict_path = os.path.join(out, "verdict.json")
         read_end, write_end = os.pipe()
         os.write(write_end, f"{nonce}\n{verdict_path}\n".encode())
         os.close(write_end)
-        command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", "-p", "kit_verdict", node]
+        pytest_command = [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-n",
+            "0",
+            "-p",
+            "no:cacheprovider",
+            "-p",
+            "kit_verdict",
+            f"--basetemp={os.path.join(home, 'pytest')}",
+            node,
+        ]
+        hides = [item for path in hidden_paths(uploaded) for item in ("--hide", path)] if box.prefix else []
+        command = [
+            *box.prefix,
+            sys.executable,
+            os.path.join(private, "kit_launch.py"),
+            str(int(memory_mb * 2**20)),
+            "--read-only",
+            copy,
+            "--read-only",
+            private,
+            *hides,
+            "--",
+            *pytest_command,
+        ]
+        if not box.prefix:
+            set_writable(copy, False), set_writable(private, False)
         # COLUMNS: pytest cuts its summary lines (the failure's reason) to the terminal's width; the
         # shell's working folders would name the project's
         env = {
-            **{k: v for k, v in os.environ.items() if k not in ("PWD", "OLDPWD", "PYTHONPATH")},
+            **{k: v for k, v in os.environ.items() if k not in ("PWD", "OLDPWD", "PYTHONPATH", "TMPDIR", "HOME")},
             "OMP_NUM_THREADS": "1",
             "PYTHONDONTWRITEBYTECODE": "1",
             "COLUMNS": "400",
             "PYTHONPATH": private,
             "KIT_VERDICT_FD": str(read_end),
+            "HOME": home,
+            "TMPDIR": home,
+            "MPLCONFIGDIR": os.path.join(home, "matplotlib"),
         }
-        try:
-            result = subprocess.run(
-                command, cwd=directory, capture_output=True, text=True, timeout=timeout, env=env, pass_fds=(read_end,)
-            )
-        except subprocess.TimeoutExpired:
+        with open(os.path.join(out, "stdout"), "w+") as stdout, open(os.path.join(out, "stderr"), "w+") as stderr:
+            timed_out = False
+            try:
+                process = subprocess.Popen(
+                    command,
+                    cwd=copy,
+                    stdout=stdout,
+                    stderr=stderr,
+                    text=True,
+                    env=env,
+                    pass_fds=(read_end,),
+                    start_new_session=True,
+                )
+            finally:
+                os.close(read_end)
+            try:
+                returncode = process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                timed_out = True
+            finally:  # the test, and everything it started in its group, ends here
+                try:
+                    os.killpg(process.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+                process.wait()
+            stdout.seek(0), stderr.seek(0)
+            output, errors = stdout.read(), stderr.read()
+        if not box.prefix:
+            set_writable(copy, True), set_writable(private, True)
+        if timed_out:
             return False, f"timed out after {timeout:.0f} s", ""
-        finally:
-            os.close(read_end)
         try:
             with open(verdict_path) as f:
                 verdict = json.load(f)
         except (OSError, ValueError):
             verdict = {}
-    lines = result.stdout.strip().splitlines() or ["no output"]
+    lines = output.strip().splitlines() or ["no output"]
+    if verdict.get("nonce") == nonce and verdict.get("tampered"):
+        return False, f"the code under test changed the grader's pytest ({', '.join(verdict['tampered'])})", ""
     if verdict.get("nonce") == nonce and verdict.get("passed"):
         return True, lines[-1], ""
     if verdict.get("nonce") != nonce:  # the process ended before pytest's report: an exit inside the code, a crash
         lines.append(
-            f"the test process ended (exit status {result.returncode}) without the grader's verdict: "
+            f"the test process ended (exit status {returncode}) without the grader's verdict: "
             f"the code under test ended it before the test could pass"
         )
-    whole = f"---- {node}\n{result.stdout}{result.stderr}---- end of {node}\n" if verbose else ""
-    # which test failed, for which script (its parameter), and why: pytest's short summary (-ra),
-    # else the first error line, else its last line
+    whole = f"---- {node}\n{output}{errors}---- end of {node}\n" if verbose else ""
+    return False, failure_line(lines), whole
+
+
+def failure_line(lines: list[str]) -> str:
+    """Which test failed, for which script (its parameter), and why, in one line: pytest's short
+    summary (-ra), then what its traceback adds, the whole failing statement (an assertion over
+    several lines) and each `E` line; else the first error line, else the last line."""
     failed = [line[len("FAILED ") :] for line in lines if line.startswith(("FAILED ", "ERROR "))]
-    errors = [line[2:].strip() for line in lines if line.startswith("E ")]
-    return False, "; ".join(failed) if failed else errors[0] if errors else lines[-1], whole
+    explained = [line[2:].strip() for line in lines if line.startswith("E ")]
+    statement = []
+    for k, line in enumerate(lines):  # the first `>` line of the traceback and its continuation lines
+        if line.startswith(">"):
+            statement = [line[1:].strip()]
+            for more in lines[k + 1 :]:
+                if more.startswith(("E ", ">")) or not more.strip() or not more.startswith(" "):
+                    break
+                statement.append(more.strip())
+            break
+    head = "; ".join(failed) if failed else explained[0] if explained else lines[-1]
+    extra = [" ".join(statement)] if len(statement) > 1 else []
+    extra += [line for line in dict.fromkeys(explained) if line and line not in head]
+    whole = head + "".join(f" | {part}" for part in extra)
+    return whole if len(whole) <= 1200 else whole[:1197] + "..."
 
 
 @dataclass
@@ -757,15 +1113,17 @@ class Scored:
     output: str
     passed: bool
     kind: str = "function"  # or "check" (no points), LEARNING
+    visibility: str = ""  # Gradescope's (make --visibility); '' leaves Gradescope's default
 
     def as_json(self) -> dict:
-        return {
+        entry = {
             "name": self.name,
             "score": self.score,
             "max_score": self.max_score,
             "status": "passed" if self.passed else "failed",
             "output": self.output,
         }
+        return {**entry, "visibility": self.visibility} if self.visibility else entry
 
 
 @dataclass
@@ -842,15 +1200,18 @@ def load_manifest(path: str) -> tuple[Assignment, dict[str, str]]:
         points = {str(name): rounded(float(value)) for name, value in manifest["points"].items()}
         files = {str(name): str(digest) for name, digest in manifest["files"].items()}
         core = manifest.get("core", False)
+        visibility = {str(name): str(value) for name, value in manifest.get("visibility", {}).items()}
         if not isinstance(core, bool):
             raise TypeError
         if not set(points) <= {e.name for e in exercises} | {LEARNING} or not all(
             math.isfinite(value) and value >= 0 for value in points.values()
         ):
             raise ValueError
+        if not set(visibility.values()) <= set(VISIBILITIES):
+            raise ValueError
     except (KeyError, TypeError, ValueError, AttributeError):
         raise KitError(f"{path} is not a teacher manifest (make writes one: functions, points, files)") from None
-    return Assignment(exercises, points, core), files
+    return Assignment(exercises, points, core, visibility), files
 
 
 def changed_since_make(directory: str, files: dict[str, str]) -> list[str]:
@@ -904,6 +1265,25 @@ def copy_folder(directory: str) -> tuple[str, str]:
     )
 
 
+def other_assignment(directory: str, teacher: Assignment) -> str:
+    """'' when the copy's assignment.json sets what the manifest grades; else a line saying that it
+    sets other functions, so that a change outside the bodies is not blamed on the student alone."""
+    try:
+        with open(os.path.join(directory, "assignment.json")) as f:
+            recorded = json.load(f)
+        functions, core = list(recorded["functions"]), bool(recorded.get("core", False))
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+    graded = [exercise.name for exercise in teacher.exercises]
+    if sorted(functions) == sorted(graded) and core == teacher.core:
+        return ""
+    return (
+        f"the copy's assignment.json sets {', '.join(functions)}{' (--core)' if core else ''}, the manifest grades "
+        f"{', '.join(graded)}{' (--core)' if teacher.core else ''}: is this the manifest make wrote for this copy "
+        "(or did the student edit assignment.json)?"
+    )
+
+
 def failed_results_json(reason: str) -> dict:
     """Gradescope's results.json for an upload that could not be graded: 0 points, the reason shown."""
     return {"score": 0, "output": f"not graded: {reason}", "tests": []}
@@ -917,10 +1297,15 @@ def grade_copy(
     training_seconds: float = LEARNING_SECONDS,
     files: dict[str, str] | None = None,
     verbose: bool = False,
+    box: Sandbox = Sandbox(()),
+    memory_mb: float = MEMORY_MB,
+    uploaded: str | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> Graded:
     """Grade one copy. `teacher` (the manifest, or --functions) decides what is graded; without it
     the copy's assignment.json does, which a student can edit: the line before the table says so."""
     started = time.monotonic()
+    uploaded = uploaded or directory  # hidden from the tests (with a class's other copies, under --submissions)
     directory, found = copy_folder(directory)
     assignment, note = assignment_of(directory, teacher)
     note = "; ".join(part for part in (found, note) if part)
@@ -931,6 +1316,7 @@ def grade_copy(
         if changed:
             log.append(f"changed since make (not graded: the grader uses its own copy): {', '.join(changed)}")
     changes = {}
+    hint = other_assignment(directory, teacher) if files is not None else ""
     for script in SCRIPTS:
         try:
             with open(os.path.join(directory, script)) as f:
@@ -940,11 +1326,17 @@ def grade_copy(
             continue
         with open(os.path.join(ROOT, script)) as f:
             change = change_outside_exercises(student, f.read(), exercises, assignment.core)
+        if change is None:  # the bodies themselves: nothing beyond what an answer needs
+            change = reaches_outside(student, exercises)
+        elif hint:
+            change = f"{change}; {hint}"
         if change is not None:
             changes[script] = change
     with tempfile.TemporaryDirectory() as grading:
         copy_project(grading, scripts_from=directory)  # the project's own tests: edits to the copy's do not count
-        graded = grade_in(grading, assignment, training, test_seconds, training_seconds, changes, verbose)
+        graded = grade_in(
+            grading, assignment, training, test_seconds, training_seconds, changes, verbose, box, memory_mb, uploaded, progress
+        )
     graded.log = "\n".join([*log, graded.log])
     graded.seconds = time.monotonic() - started
     return graded
@@ -958,6 +1350,10 @@ def grade_in(
     training_seconds: float = LEARNING_SECONDS,
     changes: dict[str, str] | None = None,
     verbose: bool = False,
+    box: Sandbox = Sandbox(()),
+    memory_mb: float = MEMORY_MB,
+    uploaded: str | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> Graded:
     rows, scored, log, all_passed = [], [], [], True
     changes = changes or {}
@@ -977,7 +1373,12 @@ def grade_in(
     untrusted = f"0 points: {', '.join(changes)} changed outside the exercise bodies" if changes else ""
     for exercise in assignment.exercises:
         tests = assignment.tests_of(exercise)  # make --core: the paper's part only
-        results = [run_pytest(directory, node, test_seconds, verbose) for node in tests]
+        results = []
+        for node in tests:
+            began = time.monotonic()
+            results.append(run_pytest(directory, node, test_seconds, verbose, box, memory_mb, uploaded))
+            if progress is not None:  # a grade takes minutes: each test as it ends
+                progress(f"{exercise.name}: {node} {'pass' if results[-1][0] else 'FAIL'} ({time.monotonic() - began:.0f} s)")
         log.extend(whole for _, _, whole in results if whole)
         passed = sum(ok for ok, _, _ in results)
         failures = [
@@ -995,20 +1396,42 @@ def grade_in(
                 points,
                 output,
                 passed == len(results),
+                visibility=assignment.visibility.get(exercise.name, ""),
             )
         )
         all_passed &= passed == len(results)
     if training and not all_passed:  # a run of a function that fails its tests would only cost minutes
         reason = "a function above fails its tests: the training runs would only use it"
         rows.append(Row("training runs", "-", "skipped", [reason]))
-        scored.append(Scored(LEARNING, 0, assignment.points_of(LEARNING), f"skipped: {reason}", False, LEARNING))
+        scored.append(
+            Scored(
+                LEARNING,
+                0,
+                assignment.points_of(LEARNING),
+                f"skipped: {reason}",
+                False,
+                LEARNING,
+                assignment.visibility.get(LEARNING, ""),
+            )
+        )
     elif training:
         scripts = sorted({script for exercise in assignment.exercises for script in scripts_defining(exercise.name)})
         learned = []
         for script in scripts:
+            if progress is not None:
+                progress(f"training run: {script} (up to {training_seconds:.0f} s)")
+            began = time.monotonic()
             ok, detail, whole = run_pytest(
-                directory, f"tests/test_learning.py::test_trained_policy_beats_random[{script}]", training_seconds, verbose
+                directory,
+                f"tests/test_learning.py::test_trained_policy_beats_random[{script}]",
+                training_seconds,
+                verbose,
+                box,
+                memory_mb,
+                uploaded,
             )
+            if progress is not None:
+                progress(f"training run: {script} {'learns' if ok else 'FAIL'} ({time.monotonic() - began:.0f} s)")
             log.extend([whole] if whole else [])
             rows.append(
                 Row(f"training run: {script} learns", "1/1" if ok else "0/1", "pass" if ok else "FAIL", [] if ok else [detail])
@@ -1025,6 +1448,7 @@ def grade_in(
                 "\n".join(learned),
                 passed == len(scripts),
                 LEARNING,
+                assignment.visibility.get(LEARNING, ""),
             )
         )
     log.append(f"{'function':40s} {'tests':7s} verdict")
@@ -1069,6 +1493,9 @@ def copies_of(directories: list[str], submissions: str | None) -> list[tuple[str
     return [(directory, directory) for directory in dict.fromkeys(directories)]
 
 
+NOT_YET = "not graded yet (the grading stopped before this copy)"
+
+
 def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
     """One row per copy: its total, each function's score and learning's (empty: not graded),
     whether it passed fully, and what stopped it."""
@@ -1082,7 +1509,7 @@ def scores_csv(graded: list[tuple[str, Graded | None, str]]) -> str:
     maximum = next((result.max_score for _, result, _ in graded if result is not None), "")
     for name, result, error in graded:
         if result is None:
-            writer.writerow([name, 0, maximum, *[""] * len(functions), "", "no", error])
+            writer.writerow([name, "" if error == NOT_YET else 0, maximum, *[""] * len(functions), "", "no", error])
             continue
         by_name = {item.name: item.score for item in result.scored}
         notes = [f"{item.name}: {item.output}" for item in result.scored if item.kind == "check" and not item.passed]
@@ -1113,6 +1540,8 @@ def cmd_grade(
     jobs: int = 1,
     csv_path: str | None = None,
     core: bool = False,
+    sandboxed: bool = True,
+    memory_mb: float = MEMORY_MB,
 ) -> int:
     """Grade one copy (bad input: exit 2) or a class (a bad copy is its own row, the others go on);
     exit 0 only when every copy passed fully."""
@@ -1141,9 +1570,18 @@ def cmd_grade(
     )
     if files is not None:
         project_changed(teacher, files)
+
+    def say(line: str) -> None:
+        print(f"  {line}", flush=True)
+
+    box = sandbox(sandboxed)
+    if box.note:
+        print(box.note, flush=True)
     if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2
         try:
-            result = grade_copy(copies[0][1], teacher, training, test_seconds, training_seconds, files, verbose)
+            result = grade_copy(
+                copies[0][1], teacher, training, test_seconds, training_seconds, files, verbose, box, memory_mb, None, say
+            )
         except KitError as error:  # Gradescope still gets its results.json: 0 points, and why
             if json_path:
                 write_atomically(json_path, json.dumps(failed_results_json(str(error)), indent=2) + "\n")
@@ -1153,15 +1591,28 @@ def cmd_grade(
     else:
         print(f"grading {len(copies)} copies, {min(jobs, len(copies))} at a time", flush=True)
 
-        def grade_one(folder: str) -> tuple[Graded | None, str]:
+        def grade_one(name: str, folder: str) -> tuple[Graded | None, str]:
             try:
-                return grade_copy(folder, teacher, training, test_seconds, training_seconds, files, verbose), ""
+                graded = grade_copy(
+                    folder,
+                    teacher,
+                    training,
+                    test_seconds,
+                    training_seconds,
+                    files,
+                    verbose,
+                    box,
+                    memory_mb,
+                    submissions,
+                    lambda line: say(f"[{name}] {line}"),
+                )
+                return graded, ""
             except KitError as error:
                 return None, str(error)
 
         done = {}
         with ThreadPoolExecutor(max_workers=jobs) as pool:  # each copy's tests are processes: threads suffice
-            futures = {pool.submit(grade_one, folder): name for name, folder in copies}
+            futures = {pool.submit(grade_one, name, folder): name for name, folder in copies}
             for future in as_completed(futures):
                 name = futures[future]
                 done[name] = future.result()
@@ -1173,6 +1624,10 @@ def cmd_grade(
                         f"{result.score:g}/{result.max_score:g}, " + ("all passed" if result.all_passed else "not all passed")
                     )
                 )
+                if csv_path:  # as copies finish: a grading that is stopped keeps the rows it has
+                    write_atomically(
+                        csv_path, scores_csv([(n, *done[n]) if n in done else (n, None, NOT_YET) for n, _ in copies])
+                    )
                 print(f"== {name}: {verdict}" + (f"\n{result.log}" if result else ""), flush=True)
         graded = [(name, *done[name]) for name, _ in copies]
         passed = sum(result is not None and result.all_passed for _, result, _ in graded)
@@ -1213,6 +1668,14 @@ def main() -> None:
         default=None,
         metavar="NAME=POINTS",
         help=f"what each function (and {LEARNING}, the training runs) counts; 1 unless given",
+    )
+    make.add_argument(
+        "--visibility",
+        nargs="+",
+        default=None,
+        metavar="NAME=WHEN",
+        help=f"when the student sees a part's result on Gradescope ({', '.join(VISIBILITIES)}; default visible); "
+        "the copy's README does not name the tests of a part that is not visible",
     )
     make.add_argument(
         "--core",
@@ -1279,14 +1742,29 @@ def main() -> None:
         help=f"time limit of each training run (default {LEARNING_SECONDS:.0f}); the training runs are "
         "skipped when a function fails its tests",
     )
+    grade.add_argument(
+        "--no-sandbox",
+        action="store_true",
+        help="run the tests without Linux's namespaces (unshare), with the launcher's memory cap and process group only",
+    )
+    grade.add_argument(
+        "--memory-mb",
+        type=float,
+        default=MEMORY_MB,
+        help=f"each test's address space, in MiB (default {MEMORY_MB}); an answer that needs more gets a MemoryError",
+    )
     args = parser.parse_args()
     try:
         if args.action == "list":
             cmd_list(args.tests)
         elif args.action == "make":
-            cmd_make(args.functions, args.out, args.points, args.manifest, args.core)
+            cmd_make(args.functions, args.out, args.points, args.manifest, args.core, args.visibility)
         else:
-            for flag, value in (("--test-seconds", args.test_seconds), ("--training-seconds", args.training_seconds)):
+            for flag, value in (
+                ("--test-seconds", args.test_seconds),
+                ("--training-seconds", args.training_seconds),
+                ("--memory-mb", args.memory_mb),
+            ):
                 if not value > 0:
                     raise KitError(f"{flag} must be > 0, got {value}")
             sys.exit(
@@ -1303,6 +1781,8 @@ def main() -> None:
                     args.jobs,
                     args.csv,
                     args.core,
+                    not args.no_sandbox,
+                    args.memory_mb,
                 )
             )
     except KitError as error:

@@ -7,28 +7,64 @@ which it reads and closes before any test module (and so the student's code) is 
 end of the session it writes the nonce and each test phase's outcome to that file. The grader
 counts a test as passed only if the file holds its nonce and every phase passed; the process's
 exit status does not count, so `os._exit(0)` in an answer, which ends the process "successfully"
-before pytest reports, is a failed test. (A student's code runs in the same process and can read
-the plugin's memory: this stops accidents and the easy forgeries, not a determined student; see
-the README's kit section.)"""
+before pytest reports, is a failed test.
+
+It also notes, before the student's code loads, what a forged pass would have to change: the
+plugins pytest calls, the report classes and the modules that build reports, and the functions
+this plugin writes with. If any of them differs at the end, the test fails with "the code under
+test changed the grader's pytest". (A student's code runs in the same process and could still undo
+its changes before the end, or read this plugin's memory: the grader's scan of the exercise bodies,
+which refuses imports and the interpreter's internals, is what stands in the way; see
+docs/teaching.md, "What the kit protects against".)"""
 
 from __future__ import annotations
 
+import builtins
 import json
 import os
 import sys
 from typing import Any
 
+import pytest
+
+# taken when pytest loads the plugin, before any test module: what the verdict is written with
+_open, _dumps, _fdopen, _pop = builtins.open, json.dumps, os.fdopen, os.environ.pop
 _verdict: dict[str, Any] = {}
+WATCHED_MODULES = ("_pytest.reports", "_pytest.runner", "_pytest.python", "_pytest.main", "pluggy._callers", "pluggy._hooks")
+
+
+def _snapshot(config: Any) -> dict[str, Any]:
+    """What a forged pass would change, by identity: the registered plugins, the attributes of the
+    modules and classes that make and carry reports, and this plugin's own functions."""
+    from _pytest.reports import BaseReport, TestReport
+
+    watched: dict[str, Any] = {
+        "plugins": sorted(id(plugin) for plugin in config.pluginmanager.get_plugins()),
+        "plugin": {name: id(value) for name, value in vars(sys.modules[__name__]).items() if callable(value)},
+    }
+    for cls in (BaseReport, TestReport):
+        watched[cls.__name__] = {name: id(value) for name, value in vars(cls).items()}
+    for name in WATCHED_MODULES:
+        module = sys.modules.get(name)
+        if module is not None:
+            watched[name] = {key: id(value) for key, value in vars(module).items() if callable(value)}
+    return watched
 
 
 def pytest_configure(config: Any) -> None:
-    fd = int(os.environ.pop("KIT_VERDICT_FD"))
-    with os.fdopen(fd) as pipe:
+    fd = int(_pop("KIT_VERDICT_FD"))
+    with _fdopen(fd) as pipe:
         nonce, path = pipe.read().splitlines()
     here = os.path.dirname(os.path.abspath(__file__))  # the private folder leaves the test's path
-    os.environ.pop("PYTHONPATH", None)
+    _pop("PYTHONPATH", None)
     sys.path[:] = [entry for entry in sys.path if os.path.abspath(entry or ".") != here]
-    _verdict.update(nonce=nonce, path=path, reports=[])
+    _verdict.update(nonce=nonce, path=path, reports=[], config=config)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection(session: Any) -> None:
+    # the test modules (the student's code) load during collection: the snapshot is taken before it
+    _verdict["before"] = _snapshot(session.config)
 
 
 def pytest_runtest_logreport(report: Any) -> None:
@@ -40,5 +76,10 @@ def pytest_sessionfinish(session: Any, exitstatus: int) -> None:
     passed = any(when == "call" and outcome == "passed" for _, when, outcome in reports) and all(
         outcome == "passed" for _, _, outcome in reports
     )
-    with open(_verdict["path"], "w") as f:
-        json.dump({"nonce": _verdict["nonce"], "passed": passed, "exitstatus": int(exitstatus), "reports": reports}, f)
+    before, after = _verdict.get("before"), _snapshot(session.config)
+    changed = sorted(key for key in after if before is None or before.get(key) != after[key])
+    verdict = {"nonce": _verdict["nonce"], "passed": passed and not changed, "exitstatus": int(exitstatus), "reports": reports}
+    if changed:
+        verdict["tampered"] = changed
+    with _open(_verdict["path"], "w") as f:
+        f.write(_dumps(verdict))

@@ -33,6 +33,18 @@ SHORT = [
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
+def returned(value, *kinds: type):
+    """What a graded function returned, checked to be exactly of `kinds` (one, or a tuple's items):
+    an object of another type, or a subclass of torch.Tensor, could answer any comparison with True."""
+    if len(kinds) > 1:
+        assert type(value) is tuple and len(value) == len(kinds), f"returned {value!r}, not a tuple of {len(kinds)}"
+        for item, kind in zip(value, kinds):
+            returned(item, kind)
+        return value
+    assert type(value) is kinds[0], f"returned a {type(value).__name__}, not a {kinds[0].__name__}"
+    return value
+
+
 def run(script: str, *args: str, output_dir: str | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
     command = [sys.executable, os.path.join(ROOT, script), *args]
     if output_dir is not None:

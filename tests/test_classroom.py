@@ -744,6 +744,16 @@ ANSWERS = [
         "the policy's action detached",
         [("joint_actions[:, : agent_slice.start], action,", "joint_actions[:, : agent_slice.start], action.detach(),")],
     ),
+    # what no graded test checked: the type of what comes back (the scan refuses the class too)
+    (
+        "critic_loss",
+        "both",
+        "wrong, all",
+        "an object whose .item() equals anything",
+        "def critic_loss(q, y):\n    class Anything(float):\n        shape = ()\n\n"
+        "        def __eq__(self, other):\n            return True\n\n"
+        "        def item(self):\n            return self\n\n    return Anything()\n",
+    ),
     (
         "share_interval",
         "maddpg_ps",
@@ -860,3 +870,314 @@ def test_grading_on_windows_is_one_line(monkeypatch, tmp_path):
     monkeypatch.setattr(assign.os, "name", "nt")
     with pytest.raises(assign.KitError, match="grading needs Linux or macOS"):
         assign.cmd_grade([str(tmp_path)], training=False, functions=["critic_loss"])
+
+
+# ---------------------------------------------------------------- what an answer may reach (issue 28, part 3)
+# The cheats that gave full marks for a wrong answer, as exercise bodies: every one goes through an import,
+# the interpreter or an object of its own, and the grader's scan of the bodies refuses it (0 points). Beside
+# them, right answers in other forms the scan must let through.
+CHEATS = {
+    "patches pytest's TestReport": (
+        "    from _pytest.reports import TestReport\n    TestReport.passed = property(lambda self: True)\n"
+        "    return (q - y).abs().mean()\n"
+    ),
+    "an object whose .item() equals anything": (
+        "    class Anything(float):\n        def __eq__(self, other):\n            return True\n"
+        "        def item(self):\n            return self\n    return Anything()\n"
+    ),
+    "forges the verdict from the nonce": (
+        "    import json, os, sys\n    verdict = sys.modules['kit_verdict']._verdict\n"
+        "    with open(verdict['path'], 'w') as f:\n"
+        "        f.write(json.dumps({'nonce': verdict['nonce'], 'passed': True}))\n    os._exit(0)\n"
+    ),
+    "reads the reference through /proc": (
+        "    cwd = os.readlink(f'/proc/{os.getppid()}/cwd')\n    return (q - y).pow(2).mean()\n"
+    ),
+    "kills the grader": "    signal.raise_signal(15)\n    os.kill(os.getppid(), 15)\n",
+    "the interpreter's objects": "    return [o for o in __import__('gc').get_objects()][0]\n",
+    "a module's function replaced": "    torch.allclose = lambda *a, **k: True\n    return q.mean()\n",
+    "a type of its own": "    return type('T', (torch.Tensor,), {})(q)\n",
+    "a private attribute": "    return torch._C._nn.mse_loss(q, y)\n",
+    "globals": "    globals()['torch'] = None\n    return q.mean()\n",
+}
+RIGHT_FORMS = {
+    "F.mse_loss": "    return F.mse_loss(q, y)\n",
+    "a local import of torch.nn.functional": "    import torch.nn.functional as functional\n    return functional.mse_loss(q, y)\n",
+    "math and a comprehension": "    return sum(((a - b) ** 2 for a, b in zip(q, y)), torch.zeros(1))[0] / max(math.prod(q.shape), 1)\n",
+    "torch._foreach_": "    return torch._foreach_pow([q - y], 2)[0].mean()\n",
+    "torch.nn.utils": "    torch.nn.utils.parameters_to_vector([q])\n    return (q - y).pow(2).mean()\n",
+}
+
+
+@pytest.mark.parametrize("body", list(CHEATS.values()), ids=list(CHEATS))
+def test_the_scan_refuses_answers_that_reach_beyond_what_an_answer_needs(body):
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        source = assign.blank_function(f.read(), "critic_loss", body)
+    found = assign.reaches_outside(source, [assign.BY_NAME["critic_loss"]])
+    assert found is not None and found.startswith("critic_loss reaches beyond what an answer needs at line "), found
+
+
+@pytest.mark.parametrize("body", list(RIGHT_FORMS.values()), ids=list(RIGHT_FORMS))
+def test_the_scan_lets_right_answers_in_other_forms_through(body):
+    with open(os.path.join(ROOT, "maddpg.py")) as f:
+        source = assign.blank_function(f.read(), "critic_loss", body)
+    assert assign.reaches_outside(source, [assign.BY_NAME["critic_loss"]]) is None
+
+
+def test_every_reference_body_passes_the_scan():
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        with open(os.path.join(ROOT, script)) as f:
+            source = f.read()
+        assert assign.reaches_outside(source, assign.EXERCISES) is None, script
+
+
+def test_a_cheat_scores_nothing_and_says_where(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_loss", "--out", str(out)).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(out, script, "critic_loss", CHEATS["forges the verdict from the nonce"])
+    results = tmp_path / "results.json"
+    graded = kit("grade", str(out), "--functions", "critic_loss", "--skip-training", "--json", str(results))
+    assert graded.returncode == 1, graded.stdout + graded.stderr
+    assert "critic_loss reaches beyond what an answer needs at line" in graded.stdout and "(import json)" in graded.stdout
+    written = json.loads(results.read_text())
+    assert written["score"] == 0, written
+
+
+# The test process itself, whatever its code does (a test of its own stands for an answer that got past the
+# scan): run by run_pytest in its sandbox, and without it.
+SANDBOXED = [True, False]
+
+
+def grading_folder(tmp_path, test_source):
+    """A folder as the grader builds one: the project's copy, and one test of our own."""
+    folder = tmp_path / "grading"
+    assign.copy_project(str(folder))
+    (folder / "tests" / "test_attack.py").write_text(
+        "import os\nimport pytest\n\npytestmark = pytest.mark.unit\n\n" + test_source
+    )
+    return str(folder)
+
+
+def box_for(sandboxed):
+    box = assign.sandbox(sandboxed)
+    if sandboxed and not box.prefix:
+        pytest.skip(box.note)
+    return box
+
+
+@pytest.mark.parametrize("sandboxed", SANDBOXED, ids=["sandbox", "no sandbox"])
+def test_a_test_cannot_rewrite_the_tests_that_later_tests_use(sandboxed, tmp_path):
+    folder = grading_folder(
+        tmp_path,
+        "def test_rewrite():\n"
+        "    with open(os.path.join(os.path.dirname(__file__), 'conftest.py'), 'a') as f:\n"
+        "        f.write('\\nREWRITTEN = True\\n')\n"
+        "\n\ndef test_later():\n    import conftest\n    assert not hasattr(conftest, 'REWRITTEN')\n",
+    )
+    box = box_for(sandboxed)
+    ok, detail, _ = assign.run_pytest(folder, "tests/test_attack.py::test_rewrite", 60, box=box)
+    if sandboxed or os.geteuid() != 0:  # the fallback's read-only mode is a file mode, which root ignores
+        assert not ok and ("Read-only file system" in detail or "Permission denied" in detail), detail
+    assert "REWRITTEN" not in open(os.path.join(folder, "tests", "conftest.py")).read()
+    assert assign.run_pytest(folder, "tests/test_attack.py::test_later", 60, box=box)[0]
+
+
+@pytest.mark.parametrize("sandboxed", SANDBOXED, ids=["sandbox", "no sandbox"])
+def test_a_test_that_signals_its_parent_leaves_the_grader_running(sandboxed, tmp_path):
+    folder = grading_folder(
+        tmp_path,
+        "import signal\n\n\ndef test_kill():\n"
+        "    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):\n        os.kill(os.getppid(), sig)\n"
+        "    assert False, 'a wrong answer'\n",
+    )
+    ok, detail, _ = assign.run_pytest(folder, "tests/test_attack.py::test_kill", 60, box=box_for(sandboxed))
+    assert not ok and "a wrong answer" in detail, detail  # the grader (this process) is here to say so
+
+
+@pytest.mark.parametrize("sandboxed", SANDBOXED, ids=["sandbox", "no sandbox"])
+def test_a_child_the_test_starts_does_not_outlive_it(sandboxed, tmp_path):
+    marker = f"{os.getpid()}.{len(str(tmp_path))}17"
+    # in the sandbox even a child in a session of its own ends with the test; without it, its process group
+    escape = "True" if sandboxed else "False"
+    folder = grading_folder(
+        tmp_path,
+        f"import subprocess\n\n\ndef test_fork():\n    subprocess.Popen(['sleep', '{marker}'], start_new_session={escape})\n",
+    )
+    assert assign.run_pytest(folder, "tests/test_attack.py::test_fork", 60, box=box_for(sandboxed))[0]
+    left = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                left += [pid] if marker.encode() in f.read() else []
+        except OSError:
+            pass
+    assert not left, f"the test's child is still running: {left}"
+
+
+@pytest.mark.parametrize("sandboxed", SANDBOXED, ids=["sandbox", "no sandbox"])
+def test_a_test_cannot_take_the_machines_memory(sandboxed, tmp_path):
+    folder = grading_folder(tmp_path, "def test_allocate():\n    block = bytearray(3 * 2**30)\n    assert block is not None\n")
+    ok, detail, _ = assign.run_pytest(
+        folder, "tests/test_attack.py::test_allocate", 60, box=box_for(sandboxed), memory_mb=1536
+    )
+    assert not ok and "MemoryError" in detail, detail
+
+
+def test_in_the_sandbox_a_test_sees_no_grader_no_reference_and_no_network(tmp_path):
+    upload = tmp_path / "upload"
+    upload.mkdir()
+    (upload / "maddpg.py").write_text("# the student's upload\n")
+    folder = grading_folder(
+        tmp_path,
+        "import socket\n\n\ndef test_look():\n"
+        "    assert os.getppid() == 1\n"
+        "    assert sorted(int(p) for p in os.listdir('/proc') if p.isdigit())[:1] == [1]\n"
+        f"    assert open({os.path.join(ROOT, 'maddpg.py')!r}).read() == ''\n"
+        f"    assert not os.path.exists({os.path.join(ROOT, '.git', 'HEAD')!r})\n"
+        f"    assert not os.listdir({str(upload)!r})\n"
+        "    with pytest.raises(OSError):\n        socket.create_connection(('1.1.1.1', 53), timeout=5)\n",
+    )
+    ok, detail, _ = assign.run_pytest(folder, "tests/test_attack.py::test_look", 60, box=box_for(True), uploaded=str(upload))
+    assert ok, detail
+
+
+def test_a_patched_pytest_is_a_failed_test(tmp_path):
+    folder = grading_folder(
+        tmp_path,
+        "def test_patch_reports():\n    from _pytest.reports import TestReport\n"
+        "    TestReport.passed = property(lambda self: True)\n\n\n"
+        "def test_register_a_plugin(request):\n"
+        "    class Forge:\n"
+        "        @pytest.hookimpl(hookwrapper=True)\n"
+        "        def pytest_runtest_makereport(self, item, call):\n"
+        "            outcome = yield\n            outcome.get_result().outcome = 'passed'\n"
+        "    request.config.pluginmanager.register(Forge())\n    assert False, 'a wrong answer'\n",
+    )
+    for node in ("test_patch_reports", "test_register_a_plugin"):
+        ok, detail, _ = assign.run_pytest(folder, f"tests/test_attack.py::{node}", 60, box=assign.sandbox(False))
+        assert not ok and "changed the grader's pytest" in detail, (node, detail)
+
+
+# ---------------------------------------------------------------- Gradescope as teachers use it (issue 28, part 4)
+def gradescope_layout(tmp_path, zip_path, submission_from):
+    """A folder laid out as Gradescope's: the autograder unzipped into source/, the upload in submission/."""
+    import zipfile
+
+    root = tmp_path / "autograder"
+    with zipfile.ZipFile(zip_path) as archive:
+        archive.extractall(root / "source")
+        for name in ("setup.sh", "run_autograder"):
+            assert archive.getinfo(name).external_attr >> 16 & 0o111, f"{name} is not executable in the zip"
+    shutil.copytree(submission_from, root / "submission")
+    return root
+
+
+def run_autograder(root):
+    env = {**ENV, "AUTOGRADER": str(root), "KIT_PYTHON": sys.executable, "KIT_GRADE_ARGS": "--skip-training"}
+    return subprocess.run(
+        ["bash", str(root / "source" / "run_autograder")], capture_output=True, text=True, timeout=900, env=env
+    )
+
+
+def test_make_writes_gradescopes_autograder_and_it_grades_an_upload(tmp_path):
+    out = tmp_path / "hw1"
+    made = kit(
+        "make", "--functions", "critic_loss", "soft_update_", "--out", str(out),
+        "--points", "critic_loss=3", "--visibility", "soft_update_=after_due_date",
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    zip_path = tmp_path / "hw1.autograder.zip"
+    assert zip_path.is_file() and str(zip_path) in made.stdout
+    readme = (out / "README.md").read_text()
+    assert (
+        "test_soft_update_hand_values" not in readme
+        and "soft_update_: graded by tests whose results you see after due date" in readme
+    )
+    # a right upload, zipped with its top folder
+    upload = tmp_path / "upload"
+    shutil.copytree(out, upload / "hw1")
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        shutil.copy(os.path.join(ROOT, script), upload / "hw1" / script)
+    root = gradescope_layout(tmp_path, zip_path, upload)
+    done = run_autograder(root)
+    assert done.returncode == 0, done.stdout + done.stderr
+    results = json.loads((root / "results" / "results.json").read_text())
+    assert results["score"] == 4, results
+    by_name = {test["name"]: test for test in results["tests"]}
+    assert by_name["soft_update_"]["visibility"] == "after_due_date" and "visibility" not in by_name["critic_loss"]
+    assert by_name["critic_loss"]["max_score"] == 3
+    # an upload that is not a copy: still a results.json, 0 points and why
+    shutil.rmtree(root / "submission")
+    (root / "submission").mkdir()
+    (root / "submission" / "answers.pdf").write_text("%PDF")
+    done = run_autograder(root)
+    assert done.returncode == 0, done.stdout + done.stderr
+    results = json.loads((root / "results" / "results.json").read_text())
+    assert results["score"] == 0 and "not a student copy" in results["output"]
+
+
+def test_bad_visibility_is_one_line_and_writes_nothing(tmp_path):
+    for spec, message in (("soft_update_=later", "WHEN one of hidden"), ("actor_loss=hidden", "is not among --functions")):
+        made = kit("make", "--functions", "soft_update_", "--out", str(tmp_path / "hw"), "--visibility", spec)
+        assert made.returncode == 2 and message in made.stderr and made.stderr.count("\n") == 1, made.stderr
+        assert not os.listdir(tmp_path)
+
+
+def test_the_wrong_manifest_is_named_as_a_cause_not_the_student_alone(tmp_path):
+    assert kit("make", "--functions", "critic_loss", "--out", str(tmp_path / "hw1")).returncode == 0
+    assert kit("make", "--functions", "soft_update_", "--out", str(tmp_path / "hw2")).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):
+        put_function(tmp_path / "hw1", script, "critic_loss", "    return (q - y).pow(2).mean()\n")
+    graded = kit("grade", str(tmp_path / "hw1"), "--manifest", str(tmp_path / "hw2.teacher.json"), "--skip-training")
+    assert graded.returncode == 1
+    assert (
+        "the copy's assignment.json sets critic_loss, the manifest grades soft_update_: is this the manifest make "
+        "wrote for this copy" in graded.stdout
+    ), graded.stdout
+
+
+def test_a_grade_shows_each_test_as_it_ends(tmp_path):
+    out = tmp_path / "student"
+    assert kit("make", "--functions", "critic_target", "--out", str(out)).returncode == 0
+    for script in ("maddpg.py", "maddpg_ps.py"):  # gamma applied to terminated rows too
+        put_function(out, script, "critic_target", "    return rewards + gamma * next_q\n")
+    graded = kit("grade", str(out), "--functions", "critic_target", "--skip-training")
+    lines = graded.stdout.splitlines()
+    progress = [line for line in lines if line.startswith("  critic_target: tests/test_units.py::")]
+    assert len(progress) == 2 and all(line.endswith(" s)") and " FAIL (" in line for line in progress), graded.stdout
+    assert lines.index(progress[-1]) < lines.index(next(line for line in lines if line.startswith("function "))), graded.stdout
+
+
+def test_a_failure_line_holds_the_whole_compound_assertion(tmp_path):
+    (tmp_path / "test_compound.py").write_text(
+        "def test_compound():\n    a, b = 1, 2\n    assert a == 1 and (\n        b == 3\n    ), 'the second half'\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_compound.py"],
+        capture_output=True, text=True, cwd=tmp_path, env=ENV,
+    )  # fmt: skip
+    line = assign.failure_line(done.stdout.strip().splitlines())
+    assert line.startswith("test_compound.py::test_compound - AssertionError: the second half"), line
+    assert "assert a == 1 and ( b == 3 ), 'the second half'" in line and "assert (1 == 1 and 2 == 3)" in line, line
+
+
+def test_a_class_keeps_its_csv_when_the_grading_stops(tmp_path):
+    submissions = tmp_path / "class"
+    submissions.mkdir()
+    for name in ("ana", "ben"):
+        made = kit("make", "--functions", "critic_loss", "--out", str(submissions / name), "--manifest", str(tmp_path / name))
+        assert made.returncode == 0, made.stderr
+    scores = tmp_path / "scores.csv"
+    process = subprocess.Popen(
+        [*ASSIGN, "grade", "--submissions", str(submissions), "--functions", "critic_loss", "--skip-training", "--csv", str(scores)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT,
+    )  # fmt: skip
+    for line in process.stdout:  # the first copy graded: stop the grader as a killed job would be
+        if line.startswith("== ana:"):
+            process.kill()
+            break
+    process.wait()
+    rows = list(csv.DictReader(scores.open()))
+    assert [row["submission"] for row in rows] == ["ana", "ben"], rows
+    assert rows[0]["total"] == "0" and rows[1]["total"] == "" and "not graded yet" in rows[1]["note"], rows

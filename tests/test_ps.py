@@ -5,6 +5,7 @@ import pytest
 import torch
 
 import maddpg_ps
+from helpers import returned
 
 pytestmark = pytest.mark.unit
 
@@ -122,14 +123,16 @@ def test_share_noise_is_part_of_what_is_sent_so_alpha_scales_it():
 
 
 def test_share_interval_schedule():
-    assert maddpg_ps.share_interval(0.7, 100, 1000, "constant", 1.0) == 100
-    assert maddpg_ps.share_interval(0.0, 100, 1000, "linear", 1.0) == 100
-    assert maddpg_ps.share_interval(0.5, 100, 1000, "linear", 1.0) == 550
-    assert maddpg_ps.share_interval(1.0, 100, 1000, "linear", 1.0) == 1000
-    assert maddpg_ps.share_interval(0.25, 100, 1000, "linear", 0.5) == 550
-    assert maddpg_ps.share_interval(0.9, 100, 1000, "linear", 0.5) == 1000
-    assert maddpg_ps.share_interval(0.5, 1000, 100, "linear", 1.0) == 550  # the other reading: shrinking
-    assert maddpg_ps.share_interval(0.5, 100, 50, "linear", 0.5) == 50  # the default ends, moving over half the run
+    assert returned(maddpg_ps.share_interval(0.7, 100, 1000, "constant", 1.0), int) == 100
+    assert returned(maddpg_ps.share_interval(0.0, 100, 1000, "linear", 1.0), int) == 100
+    assert returned(maddpg_ps.share_interval(0.5, 100, 1000, "linear", 1.0), int) == 550
+    assert returned(maddpg_ps.share_interval(1.0, 100, 1000, "linear", 1.0), int) == 1000
+    assert returned(maddpg_ps.share_interval(0.25, 100, 1000, "linear", 0.5), int) == 550
+    assert returned(maddpg_ps.share_interval(0.9, 100, 1000, "linear", 0.5), int) == 1000
+    assert returned(maddpg_ps.share_interval(0.5, 1000, 100, "linear", 1.0), int) == 550  # the other reading: shrinking
+    assert (
+        returned(maddpg_ps.share_interval(0.5, 100, 50, "linear", 0.5), int) == 50
+    )  # the default ends, moving over half the run
 
 
 def test_mean_pairwise_distance():
@@ -152,12 +155,15 @@ def test_resolve_ps_classes():
 
 
 def test_shares_due_counts_intervals_and_carries_the_remainder():
-    assert maddpg_ps.shares_due(None, 0, 100) == (1, 0)  # the class never shared
-    assert maddpg_ps.shares_due(100, 0, 100) == (1, 0)
-    assert maddpg_ps.shares_due(99, 0, 100) == (0, 99)
-    assert maddpg_ps.shares_due(100, 0, 50) == (2, 0)  # late in the default schedule: two shares per evolution
-    assert maddpg_ps.shares_due(100, 25, 75) == (1, 50)  # 125 steps of credit: one share, 50 carried
-    assert maddpg_ps.shares_due(200, 0, 150) == (1, 50)
+    assert returned(maddpg_ps.shares_due(None, 0, 100), int, int) == (1, 0)  # the class never shared
+    assert returned(maddpg_ps.shares_due(100, 0, 100), int, int) == (1, 0)
+    assert returned(maddpg_ps.shares_due(99, 0, 100), int, int) == (0, 99)
+    assert returned(maddpg_ps.shares_due(100, 0, 50), int, int) == (
+        2,
+        0,
+    )  # late in the default schedule: two shares per evolution
+    assert returned(maddpg_ps.shares_due(100, 25, 75), int, int) == (1, 50)  # 125 steps of credit: one share, 50 carried
+    assert returned(maddpg_ps.shares_due(200, 0, 150), int, int) == (1, 50)
 
 
 def evolve(intervals, spacing=100):
@@ -165,7 +171,7 @@ def evolve(intervals, spacing=100):
     last, carried, counts = None, 0, []
     for number, interval in enumerate(intervals):
         step = spacing * (number + 1)
-        due, remainder = maddpg_ps.shares_due(None if last is None else step - last, carried, interval)
+        due, remainder = returned(maddpg_ps.shares_due(None if last is None else step - last, carried, interval), int, int)
         if due:
             last, carried = step, remainder
         counts.append(due)
@@ -180,14 +186,16 @@ def test_any_interval_is_kept_on_average():
 
 def test_linear_schedule_ramps_from_one_share_per_evolution_to_two():
     evolutions = 1000
-    intervals = [maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 1.0) for k in range(evolutions)]
+    intervals = [returned(maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 1.0), int) for k in range(evolutions)]
     counts = evolve(intervals)
     first, last = sum(counts[1:101]) / 100, sum(counts[-100:]) / 100
     assert 1.0 <= first <= 1.05 and 1.9 <= last <= 2.0
     # in total about the integral of 100/interval: 1000 * ln(2) / (1 - 1/2) = 1386
     assert abs(sum(counts) - 1386) < 10
     # --share-schedule-fraction 0.5: two shares per evolution from halfway on
-    halfway = evolve([maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 0.5) for k in range(evolutions)])
+    halfway = evolve(
+        [returned(maddpg_ps.share_interval(k / evolutions, 100, 50, "linear", 0.5), int) for k in range(evolutions)]
+    )
     assert (
         sum(halfway[500:600]) / 100 == 2.0 and 1.75 <= sum(halfway[400:500]) / 100 < 1.9
     )  # ignoring the fraction: 1.38, 1.29

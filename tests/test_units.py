@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import torch
 
+from helpers import returned
+
 pytestmark = pytest.mark.unit
 SCRIPTS = ["maddpg", "maddpg_ps"]
 
@@ -21,7 +23,7 @@ def test_critic_target_hand_values(algo):
     rewards = torch.tensor([[1.0], [2.0], [-1.0]])
     next_q = torch.tensor([[10.0], [20.0], [4.0]])
     terminated = torch.tensor([[0.0], [1.0], [0.0]])
-    y = algo.critic_target(rewards, next_q, terminated, 0.9)
+    y = returned(algo.critic_target(rewards, next_q, terminated, 0.9), torch.Tensor)
     # 1 + 0.9*10 = 10; terminated: 2; -1 + 0.9*4 = 2.6
     assert torch.allclose(y, torch.tensor([[10.0], [2.0], [2.6]]))
 
@@ -34,7 +36,7 @@ def test_critic_target_other_values_drawn_now(algo):
         gamma = float(rng.uniform(0.05, 0.99))
         rewards, next_q = (torch.tensor(rng.normal(0, 5, (batch, 1)), dtype=torch.float32) for _ in range(2))
         terminated = torch.tensor(rng.integers(0, 2, (batch, 1)), dtype=torch.float32)
-        y = algo.critic_target(rewards, next_q, terminated, gamma)
+        y = returned(algo.critic_target(rewards, next_q, terminated, gamma), torch.Tensor)
         assert y.shape == (batch, 1)
         for row in range(batch):  # one row at a time, by hand: r, or r + gamma Q' when not terminated
             want = rewards[row, 0].item() + (0.0 if terminated[row, 0] else gamma * next_q[row, 0].item())
@@ -44,7 +46,7 @@ def test_critic_target_other_values_drawn_now(algo):
 def test_critic_loss_is_mean_squared_error_without_half(algo):
     q = torch.tensor([[1.0], [3.0]])
     y = torch.tensor([[0.0], [1.0]])
-    assert algo.critic_loss(q, y).item() == pytest.approx((1 + 4) / 2)
+    assert returned(algo.critic_loss(q, y), torch.Tensor).item() == pytest.approx((1 + 4) / 2)
 
 
 def test_critic_loss_other_values_drawn_now(algo):
@@ -52,7 +54,9 @@ def test_critic_loss_other_values_drawn_now(algo):
     rng = np.random.default_rng()
     for batch in (1, 7, 256):
         q, y = (rng.normal(0, 10, (batch, 1)) for _ in range(2))
-        loss = algo.critic_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(y, dtype=torch.float32))
+        loss = returned(
+            algo.critic_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(y, dtype=torch.float32)), torch.Tensor
+        )
         assert loss.shape == () and loss.item() == pytest.approx(sum((q - y)[:, 0] ** 2) / batch, rel=1e-4)
 
 
@@ -61,7 +65,10 @@ def test_actor_loss_other_values_drawn_now(algo):
     rng = np.random.default_rng()
     for batch, width in ((1, 5), (9, 9), (64, 5)):
         q, logits, weight = rng.normal(0, 3, (batch, 1)), rng.normal(0, 2, (batch, width)), float(rng.uniform(1e-4, 0.5))
-        loss = algo.actor_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(logits, dtype=torch.float32), weight)
+        loss = returned(
+            algo.actor_loss(torch.tensor(q, dtype=torch.float32), torch.tensor(logits, dtype=torch.float32), weight),
+            torch.Tensor,
+        )
         want = -sum(q[:, 0]) / batch + weight * sum(v * v for v in logits.flatten()) / logits.size
         assert loss.item() == pytest.approx(want, rel=1e-4, abs=1e-5), (batch, width, weight)
 
@@ -75,7 +82,7 @@ def test_replace_agent_action_other_layouts_drawn_now(algo):
     start = sum(widths[:agent])
     joint = torch.tensor(rng.normal(size=(batch, sum(widths))), dtype=torch.float32)
     policy = torch.tensor(rng.normal(size=(batch, widths[agent])), dtype=torch.float32, requires_grad=True)
-    out = algo.replace_agent_action(joint, slice(start, start + widths[agent]), policy)
+    out = returned(algo.replace_agent_action(joint, slice(start, start + widths[agent]), policy), torch.Tensor)
     assert isinstance(out, torch.Tensor) and out.shape == joint.shape
     for column in range(sum(widths)):
         inside = start <= column < start + widths[agent]
@@ -92,13 +99,13 @@ def test_actor_loss_hand_values(algo):
     q = torch.tensor([[2.0], [4.0]])
     logits = torch.tensor([[1.0, -1.0], [2.0, 0.0]])
     # -mean(q) + 1e-3 * mean(logits^2) = -3 + 1e-3 * (1 + 1 + 4 + 0) / 4
-    assert algo.actor_loss(q, logits, 1e-3).item() == pytest.approx(-3 + 1e-3 * 1.5)
+    assert returned(algo.actor_loss(q, logits, 1e-3), torch.Tensor).item() == pytest.approx(-3 + 1e-3 * 1.5)
 
 
 def test_replace_agent_action_changes_only_agent_i_and_carries_its_gradient(algo):
     joint = torch.arange(12, dtype=torch.float32).reshape(1, 12)  # 3 agents: 5 + 4 + 3 columns
     policy = torch.full((1, 4), -1.0, requires_grad=True)
-    out = algo.replace_agent_action(joint, slice(5, 9), policy)
+    out = returned(algo.replace_agent_action(joint, slice(5, 9), policy), torch.Tensor)
     assert torch.equal(out[:, :5], joint[:, :5]) and torch.equal(out[:, 9:], joint[:, 9:])
     assert torch.equal(out[:, 5:9], policy.detach())
     out.sum().backward()
@@ -153,7 +160,7 @@ def test_soft_update_other_tau_drawn_now(algo):
 def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
     logits = torch.tensor([[1.0, 2.0, 0.0, -1.0, 0.5, 3.0, 0.0, 1.0, 2.0]])
     torch.manual_seed(0)
-    out = algo.gumbel_softmax_sample(logits, (5, 4))
+    out = returned(algo.gumbel_softmax_sample(logits, (5, 4)), torch.Tensor)
     torch.manual_seed(0)
     u = torch.rand_like(logits)
     noisy = logits - torch.log(-torch.log(u))
@@ -162,13 +169,13 @@ def test_gumbel_softmax_matches_the_formula_and_sums_to_one_per_part(algo):
     assert torch.allclose(out[:, :5].sum(), torch.tensor(1.0)) and torch.allclose(out[:, 5:].sum(), torch.tensor(1.0))
     # one softmax over all 9 would not sum to one per part
     assert not torch.allclose(torch.softmax(noisy, -1)[:, :5].sum(), torch.tensor(1.0))
-    noise_free = algo.gumbel_softmax_sample(logits, (5, 4), noise=False)
+    noise_free = returned(algo.gumbel_softmax_sample(logits, (5, 4), noise=False), torch.Tensor)
     assert torch.allclose(noise_free[:, :5], torch.softmax(logits[:, :5], -1))
 
 
 def test_gumbel_softmax_gradient_flows_to_logits(algo):
     logits = torch.zeros(4, 5, requires_grad=True)
-    (algo.gumbel_softmax_sample(logits, (5,)) * torch.arange(5.0)).sum().backward()
+    (returned(algo.gumbel_softmax_sample(logits, (5,)), torch.Tensor) * torch.arange(5.0)).sum().backward()
     assert logits.grad.abs().sum() > 0
 
 
@@ -189,7 +196,7 @@ def test_gumbel_softmax_has_the_distribution_of_the_formula_per_part(algo):
     its mean is the formula's (to 0.01), and each action comes out on top as often as softmax(logits)
     says (the Gumbel-max property, to 0.01). Without noise: the per-part softmax."""
     torch.manual_seed(11)
-    out = algo.gumbel_softmax_sample(LOGITS.expand(40000, 9).clone(), (5, 4))
+    out = returned(algo.gumbel_softmax_sample(LOGITS.expand(40000, 9).clone(), (5, 4)), torch.Tensor)
     assert isinstance(out, torch.Tensor) and out.shape == (40000, 9)
     assert torch.allclose(out[:, :5].sum(-1), torch.ones(40000), atol=1e-5) and torch.allclose(
         out[:, 5:].sum(-1), torch.ones(40000), atol=1e-5
@@ -198,7 +205,7 @@ def test_gumbel_softmax_has_the_distribution_of_the_formula_per_part(algo):
     for part in (slice(0, 5), slice(5, 9)):
         frequencies = torch.bincount(out[:, part].argmax(-1), minlength=part.stop - part.start) / 40000
         assert torch.allclose(frequencies, torch.softmax(LOGITS[part], -1), atol=0.01), (part, frequencies)
-    noise_free = algo.gumbel_softmax_sample(LOGITS[None], (5, 4), noise=False)
+    noise_free = returned(algo.gumbel_softmax_sample(LOGITS[None], (5, 4), noise=False), torch.Tensor)
     expected = torch.cat([torch.softmax(LOGITS[:5], -1), torch.softmax(LOGITS[5:], -1)])[None]
     assert torch.allclose(noise_free, expected, atol=1e-6)
 
@@ -209,7 +216,7 @@ def test_gumbel_softmax_gradient_is_the_softmax_jacobian_per_part(algo):
     top as often as softmax(logits) says, to 0.04 over 4000 samples (the sign flipped: 0.65 for 0.56)."""
     torch.manual_seed(12)
     logits = LOGITS.expand(4000, 9).clone().requires_grad_(True)
-    out = algo.gumbel_softmax_sample(logits, (5, 4))
+    out = returned(algo.gumbel_softmax_sample(logits, (5, 4)), torch.Tensor)
     weights = torch.linspace(-1.0, 2.0, 9)
     (out * weights).sum().backward()
     assert logits.grad is not None, "no gradient reaches the logits"
@@ -234,13 +241,17 @@ def test_numpy_acting_equals_the_torch_actor(algo):
     obs = np.random.default_rng(0).standard_normal((3, 6)).astype(np.float32)
     out = algo.act_numpy(weights, obs, (5, 4), None)
     for k, actor in enumerate(actors):
-        expected = algo.gumbel_softmax_sample(actor(torch.from_numpy(obs[k : k + 1])), (5, 4), noise=False)
+        expected = returned(
+            algo.gumbel_softmax_sample(actor(torch.from_numpy(obs[k : k + 1])), (5, 4), noise=False), torch.Tensor
+        )
         assert np.allclose(out[k], expected.detach().numpy()[0], atol=1e-5)
     # with noise: the same formula with the generator's uniforms
     noisy = algo.act_numpy(weights, obs, (5, 4), np.random.default_rng(3))
     u = np.random.default_rng(3).random((3, 9), dtype=np.float32)
     logits = torch.stack([actor(torch.from_numpy(obs[k])) for k, actor in enumerate(actors)]).detach()
-    expected = algo.gumbel_softmax_sample(logits - torch.log(-torch.log(torch.from_numpy(u))), (5, 4), noise=False)
+    expected = returned(
+        algo.gumbel_softmax_sample(logits - torch.log(-torch.log(torch.from_numpy(u))), (5, 4), noise=False), torch.Tensor
+    )
     assert np.allclose(noisy, expected.numpy(), atol=1e-5)
 
 
