@@ -17,6 +17,7 @@ import compare  # noqa: E402
 import mpe_utils  # noqa: E402
 
 AGILERL_PYTHON = compare.AGILERL_PYTHON  # $AGILERL_PYTHON, else <checkout>/.venv-agilerl/bin/python
+BENCHMARL_PYTHON = os.environ.get("BENCHMARL_PYTHON") or os.path.join(ROOT, ".venv-benchmarl", "bin", "python")
 
 
 @pytest.mark.unit
@@ -74,6 +75,38 @@ def test_agilerl_run_learns_in_its_window(tmp_path):
     assert result["networks"] == "per agent"
 
 
+@pytest.mark.skipif(not os.path.exists(BENCHMARL_PYTHON), reason=f"no BenchMARL venv at {BENCHMARL_PYTHON}")
+@pytest.mark.slow
+def test_benchmarl_run_records_every_episode_and_evaluates_on_the_projects_env(tmp_path):
+    out = subprocess.run(
+        [
+            BENCHMARL_PYTHON,
+            os.path.join(ROOT, "benchmarks", "peers", "benchmarl_maddpg.py"),
+            *("--episodes", "40", "--learning-starts", "200", "--batch-size", "64", "--eval-episodes", "3"),
+            *("--work-dir", str(tmp_path / "work")),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=400,
+        cwd=tmp_path,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    # 40 episodes of 25 steps: 1000 frames, collected 100 at a time; one return per episode, in time order
+    assert result["episodes"] == 40 and len(result["returns"]) == 40 and len(result["return_seconds"]) == 40
+    assert all(-200 < value < 0 for value in result["returns"])  # simple_spread pays distances: always negative
+    assert result["return_seconds"] == sorted(result["return_seconds"]) and result["seconds"] > 0
+    assert result["final_return_agent"] == pytest.approx(np.mean(result["returns"]))
+    assert result["settings"]["share_policy_params"] is False and result["settings"]["off_policy_train_batch_size"] == 64
+    evaluation = result["evaluation"]
+    assert evaluation["episodes"] == 3 and set(evaluation["task_metrics"]) == {
+        "collisions_per_episode",
+        "mean_min_dist_sum_per_step",
+        "mean_occupied_landmarks_per_step",
+    }
+
+
 @pytest.mark.unit
 def test_missing_agilerl_python_is_one_line(tmp_path):
     missing = str(tmp_path / "no-venv" / "bin" / "python")
@@ -89,3 +122,62 @@ def test_missing_agilerl_python_is_one_line(tmp_path):
         f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
         "benchmarks/peers/README.md makes the venv)\n"
     )
+
+
+import returns as peer_returns  # noqa: E402
+
+
+@pytest.mark.unit
+def test_the_return_runs_rotate_their_order_per_seed():
+    args = peer_returns.argparse.Namespace(implementations=["maddpg", "agilerl", "benchmarl"], seeds=[1, 2, 3, 4])
+    order = peer_returns.planned(args)
+    assert order[:3] == [("maddpg", 1), ("agilerl", 1), ("benchmarl", 1)]
+    assert order[3:6] == [("agilerl", 2), ("benchmarl", 2), ("maddpg", 2)]
+    assert order[6:9] == [("benchmarl", 3), ("maddpg", 3), ("agilerl", 3)]
+    assert order[9] == ("maddpg", 4) and len(order) == 12
+
+
+@pytest.mark.slow
+def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_path):
+    """maddpg.py's run as the runner reads it, then synthetic peers: the CSV's columns, the 100-episode
+    curves, and the table's Welch interval against maddpg.py (scipy's, recomputed here)."""
+    from scipy import stats
+
+    work = tmp_path / "work"
+    done = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "maddpg.py"), "--env", "simple_spread", "--n-agents", "3",
+         "--total-episodes", "200", "--output-dir", str(work), "--save-model", "--eval-episodes", "5", "--seed", "3"],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    read = peer_returns.maddpg_result(str(work))
+    assert len(read["returns"]) == 200 and set(read["evaluation"]["task_metrics"]) == set(peer_returns.METRICS)
+    root, results = tmp_path / "runs", tmp_path / "results"
+    root.mkdir(), results.mkdir()
+    finals = {"maddpg": [-20.0, -21.0, -19.5], "agilerl": [-23.0, -22.0, -24.5]}
+    for name, values in finals.items():
+        for seed, final in enumerate(values, 1):
+            run = {
+                "implementation": name, "seed": seed, "episodes": 200, "final_return_agent": final,
+                "seconds_per_1000_episodes": 10.0 * (1 if name == "maddpg" else 4 + seed), "returns": [final] * 200,
+                "return_seconds": [0.05 * k for k in range(1, 201)], "commit": "abc", "machine": "test",
+                "finished_at": "now", "evaluation": {"return_per_agent_mean": final, "task_metrics": read["evaluation"]["task_metrics"]},
+            }  # fmt: skip
+            (root / f"{name}_s{seed}.json").write_text(json.dumps(run))
+    argv = ["--root", str(root), "--results", str(results)]
+    for action in ("collect", "report"):
+        out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "returns.py"), action, *argv],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+    with open(results / "peers_return.csv") as f:
+        rows = list(peer_returns.csv.DictReader(f))
+    assert {"implementation", "seed", "episodes", "final_return_agent", "seconds_per_1000_episodes"} <= set(rows[0])
+    assert len(rows) == 6
+    with open(results / "peers_curves.csv") as f:
+        assert len(list(f)) == 1 + 6 * 2  # a point per 100 episodes per run
+    table = (results / "peers_return.md").read_text()
+    test = stats.ttest_ind(finals["agilerl"], finals["maddpg"], equal_var=False)
+    low, high = test.confidence_interval(0.95)
+    assert f"-3.00 [{low:+.2f}, {high:+.2f}], p = {test.pvalue:.3f}" in table, table
+    assert "| 6.00 (5.00-7.00) |" in table  # time ratios per seed: 5, 6, 7
+    assert (results / "peers_return.png").stat().st_size > 0

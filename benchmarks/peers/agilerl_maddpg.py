@@ -101,6 +101,41 @@ def net_config(hidden: int, layer_norm: bool) -> dict:
     }
 
 
+EVALUATION_SEED_OFFSET = 10_000  # maddpg.py's: the evaluation's episodes are not the first training episodes
+
+
+def evaluate(agent, args: argparse.Namespace, mpe_utils) -> dict:
+    """The project's noise-free evaluation (maddpg.py's `evaluate`, its task metrics from mpe_utils)
+    with AgileRL's actors in evaluation mode (no OU noise), on the same env with benchmark data."""
+    import numpy as np
+
+    env = mpe_utils.make_env(args.env, {"n_agents": args.n_agents}, args.max_cycles, benchmark_data=True)
+    if not args.grouped:
+        env = RenamedAgents(env, [name.replace("_", "") for name in env.possible_agents])
+    names = list(env.possible_agents)
+    agent.set_training_mode(False)
+    returns, metrics = np.zeros((args.eval_episodes, len(names))), []
+    for episode in range(args.eval_episodes):
+        obs, info = env.reset(seed=args.seed + EVALUATION_SEED_OFFSET + episode)
+        totals: dict[str, float] = {}
+        for _ in range(args.max_cycles):
+            action, _ = agent.get_action(obs={name: obs[name][None] for name in names}, infos=None)
+            obs, rewards, terminations, truncations, infos = env.step({name: action[name][0] for name in names})
+            returns[episode] += [rewards[name] for name in names]
+            for key, value in mpe_utils.step_task_metrics(args.env, infos, names).items():
+                totals[key] = totals.get(key, 0.0) + value
+            if any(terminations.values()) or any(truncations.values()):
+                break
+        metrics.append(totals)
+    agent.set_training_mode(True)
+    return {
+        "episodes": args.eval_episodes,
+        "action": "AgileRL's actors, training mode off (no exploration noise)",
+        "return_per_agent_mean": float(returns.mean()),
+        "task_metrics": mpe_utils.summarize_task_metrics(args.env, metrics, args.max_cycles),
+    }
+
+
 def run(args: argparse.Namespace) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import numpy as np
@@ -153,6 +188,7 @@ def run(args: argparse.Namespace) -> dict:
     first_learn_step = None
     run_start = time.perf_counter()
     idx_step = 0
+    returns, return_seconds, episode_return = [], [], 0.0  # per episode, mean over agents (--eval-episodes' run)
     while episode < total_episodes:
         # the inner loop of agilerl.training.train_multi_agent_off_policy, one env
         t0 = time.perf_counter()
@@ -182,16 +218,22 @@ def run(args: argparse.Namespace) -> dict:
                 first_learn_step = idx_step + 1  # env steps done when learning first ran
         obs = next_obs
         idx_step += 1
+        episode_return += float(np.mean([reward[name][0] for name in agent.agent_ids]))
         done = all(bool(termination[name][0]) or bool(truncation[name][0]) for name in agent.agent_ids)
         if done:
             agent.reset_action_noise([0])
             episode += 1
+            returns.append(episode_return)
+            return_seconds.append(time.perf_counter() - run_start)
+            episode_return = 0.0
             if episode == warmup:
                 window_start = time.perf_counter()
                 warmup_seconds = window_start - run_start
     window_seconds = time.perf_counter() - window_start
     if warmup == 0:
         warmup_seconds = 0.0
+    evaluation = evaluate(agent, args, mpe_utils) if args.eval_episodes else None
+    last = returns[-1000:]
     return {
         "algorithm": "agilerl.MADDPG",
         "env": args.env,
@@ -219,6 +261,12 @@ def run(args: argparse.Namespace) -> dict:
         "warmup_seconds": warmup_seconds,
         "env_steps": idx_step,
         "torch_threads": torch.get_num_threads(),
+        # the whole run, episode by episode (return-at-equal-episodes runs: --warmup-episodes 0)
+        "returns": returns,
+        "return_seconds": return_seconds,
+        "final_return_agent": float(np.mean(last)) if last else None,
+        "run_seconds": time.perf_counter() - run_start,
+        "evaluation": evaluation,
         "versions": versions(),
         "settings": {
             "batch_size": args.batch_size,
@@ -266,6 +314,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--grouped",
         action="store_true",
         help="keep AgileRL's grouping: agents agent_0..agent_N-1 share one actor and one critic",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=0,
+        help="after training, this many noise-free episodes on the project's evaluation (task metrics); 0: none",
     )
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
