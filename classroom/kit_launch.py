@@ -57,7 +57,10 @@ def main() -> None:
     for name in SIGNALS:
         signal.signal(getattr(signal, name), signal.SIG_IGN)
     if memory_bytes > 0:
-        resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+        try:
+            resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+        except (ValueError, OSError) as error:  # macOS may refuse to lower RLIMIT_AS: the test runs uncapped
+            print(f"kit_launch: no memory cap here ({error})", file=sys.stderr)
 
     def default_signals() -> None:  # the test itself may be interrupted as usual
         for name in SIGNALS:
