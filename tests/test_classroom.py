@@ -284,6 +284,10 @@ def test_the_copy_has_a_readme_for_the_student(tmp_path):
     )
     assert (out / "docs" / "implementation.md").exists() and "docs/implementation.md" in readme
     assert "## Implementation details" in readme  # what the scripts' first comment points to
+    # what the scan refuses, before the student writes it
+    assert "a body that imports anything else" in readme and "scores 0, and the grade names the line" in " ".join(
+        readme.split()
+    )
 
 
 def test_answers_hard_coded_to_the_hand_cases_fail(tmp_path):
