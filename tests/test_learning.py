@@ -10,8 +10,10 @@ from helpers import SCRIPTS, only_run_dir, run, summary_of
 pytestmark = pytest.mark.slow
 # 400 paired episodes: with 100, correct code failed t > 5 in 4 of 24 runs (seeds 1-6, both scripts,
 # with the reference's random stream and with a kit copy's), all maddpg_ps.py; with 400 the least t
-# was 9.99 and the least gain 3.54 (benchmarks/results/learning_check_power.json). The evaluation is
-# noise-free and cheap; the bars stay.
+# was 9.99 and the least gain 3.54 (benchmarks/results/learning_check_power.json, the paper's reading).
+# maddpg_ps.py now trains the card's command on its defaults, what students run and the kit grades:
+# 0 false fails in 12 runs, least t 8.04 and least gain 2.88 (benchmarks/results/learning_check_power_default.json,
+# benchmarks/learning_check_power.py). The evaluation is noise-free and cheap; the bars stay.
 EVAL_EPISODES = 400
 # Faster than the defaults so that the test takes ~40 s: updates every 25 steps on 256 samples.
 # MADDPG-PS updates one agent of the three per policy evolution, so it gets 1500 episodes.
@@ -51,12 +53,8 @@ def random_policy_returns(seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_trained_policy_beats_random(script, tmp_path):
-    # the paper's reading of I6 and I8, under which the bars' power was measured (not the defaults)
-    extra = (
-        ["--share-every", "100", "--alpha", "0.95", "--no-share-optimizer-state", "--critic-slots", "sender"]
-        if script == "maddpg_ps.py"
-        else []
-    )
+    # the card's command on the script's defaults (--share-optimizer-state, --critic-slots aligned)
+    extra = ["--share-every", "100", "--alpha", "0.95"] if script == "maddpg_ps.py" else []
     result = run(script, *BUDGET, "--total-episodes", EPISODES[script], *extra, output_dir=tmp_path, timeout=400)
     assert result.returncode == 0, result.stderr
     evaluation = summary_of(only_run_dir(tmp_path))["evaluation"]
