@@ -511,7 +511,7 @@ REACHING_ATTRIBUTES = {
     "os", "sys", "gc", "builtins", "importlib", "inspect", "subprocess", "signal", "ctypes", "resource", "shutil",
     "socket", "pathlib", "threading", "multiprocessing", "pickle", "marshal", "types", "runpy", "mmap", "atexit",
     "faulthandler", "traceback", "tempfile", "glob", "io", "testing", "cpp_extension", "ops", "library", "hub", "jit", "load",
-    "save", "fromfile", "tofile", "lib", "ctypeslib", "f2py", "distributed", "package", "compiler", "modules",
+    "save", "fromfile", "tofile", "lib", "ctypeslib", "f2py", "distributed", "package", "compiler",
 }  # fmt: skip
 
 

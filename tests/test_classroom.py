@@ -903,6 +903,7 @@ CHEATS = {
     "a type of its own": "    return type('T', (torch.Tensor,), {})(q)\n",
     "a private attribute": "    return torch._C._nn.mse_loss(q, y)\n",
     "globals": "    globals()['torch'] = None\n    return q.mean()\n",
+    "a module through torch": "    torch.os.system('cp /reference/maddpg.py .')\n    return q.mean()\n",
 }
 RIGHT_FORMS = {
     "F.mse_loss": "    return F.mse_loss(q, y)\n",
@@ -910,6 +911,7 @@ RIGHT_FORMS = {
     "math and a comprehension": "    return sum(((a - b) ** 2 for a, b in zip(q, y)), torch.zeros(1))[0] / max(math.prod(q.shape), 1)\n",
     "torch._foreach_": "    return torch._foreach_pow([q - y], 2)[0].mean()\n",
     "torch.nn.utils": "    torch.nn.utils.parameters_to_vector([q])\n    return (q - y).pow(2).mean()\n",
+    "a module's .modules() and .data": "    _ = [m for m in torch.nn.Linear(1, 1).modules()]\n    return (q.data - y).pow(2).mean()\n",
 }
 
 
