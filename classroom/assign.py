@@ -784,10 +784,14 @@ def cmd_make(
     )
 
 
-def autograder_path_for(manifest: str) -> str:
+def autograder_zip_of(manifest: str) -> str:
     """Gradescope's autograder zip, beside the manifest: hw1.teacher.json -> hw1.autograder.zip."""
     stem = manifest[: -len(".teacher.json")] if manifest.endswith(".teacher.json") else os.path.splitext(manifest)[0]
-    path = stem + ".autograder.zip"
+    return stem + ".autograder.zip"
+
+
+def autograder_path_for(manifest: str) -> str:
+    path = autograder_zip_of(manifest)
     if os.path.exists(path):
         raise KitError(f"the autograder {path} exists; remove it or name another manifest with --manifest")
     return path
@@ -866,6 +870,7 @@ class Sandbox:
 
     prefix: tuple[str, ...]
     note: str = ""
+    hidden: tuple[str, ...] = ()  # beyond hidden_paths: the teacher's manifest and autograder zip
 
 
 def sandbox_probe(prefix: list[str]) -> str:
@@ -925,6 +930,16 @@ def sandbox(wanted: bool = True) -> Sandbox:
             'the reference on this machine; see docs/teaching.md, "What the kit protects against"',
         )
     return _SANDBOX[wanted]
+
+
+def grading_sandbox(wanted: bool, manifest: str | None) -> Sandbox:
+    """The sandbox of a grade, which also hides the teacher's manifest and the autograder zip beside
+    it (it holds the reference): both often lie next to the copies."""
+    box = sandbox(wanted)
+    if not (manifest and box.prefix):
+        return box
+    teacher_files = [path for path in (manifest, autograder_zip_of(manifest)) if os.path.isfile(path)]
+    return Sandbox(box.prefix, box.note, tuple(os.path.realpath(path) for path in teacher_files))
 
 
 def hidden_paths(uploaded: str | None) -> list[str]:
@@ -991,7 +1006,7 @@ def run_pytest(
             f"--basetemp={os.path.join(home, 'pytest')}",
             node,
         ]
-        hides = [item for path in hidden_paths(uploaded) for item in ("--hide", path)] if box.prefix else []
+        hides = [item for path in [*hidden_paths(uploaded), *box.hidden] for item in ("--hide", path)] if box.prefix else []
         command = [
             *box.prefix,
             sys.executable,
@@ -1574,7 +1589,7 @@ def cmd_grade(
     def say(line: str) -> None:
         print(f"  {line}", flush=True)
 
-    box = sandbox(sandboxed)
+    box = grading_sandbox(sandboxed, manifest)
     if box.note:
         print(box.note, flush=True)
     if len(copies) == 1 and not submissions:  # one copy: its bad input is the command's, one line and exit 2

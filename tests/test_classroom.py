@@ -1048,6 +1048,24 @@ def test_in_the_sandbox_a_test_sees_no_grader_no_reference_and_no_network(tmp_pa
     assert ok, detail
 
 
+def test_in_the_sandbox_the_teachers_manifest_and_autograder_zip_are_hidden(tmp_path):
+    out = tmp_path / "hw1"
+    assert kit("make", "--functions", "critic_loss", "--out", str(out)).returncode == 0
+    manifest, archive = tmp_path / "hw1.teacher.json", tmp_path / "hw1.autograder.zip"
+    box = assign.grading_sandbox(True, str(manifest))
+    if not box.prefix:
+        pytest.skip(box.note)
+    assert set(box.hidden) == {os.path.realpath(manifest), os.path.realpath(archive)}
+    folder = grading_folder(
+        tmp_path,
+        "def test_look():\n"
+        f"    assert open({str(archive)!r}, 'rb').read() == b''\n"
+        f"    assert open({str(manifest)!r}).read() == ''\n",
+    )
+    ok, detail, _ = assign.run_pytest(folder, "tests/test_attack.py::test_look", 60, box=box, uploaded=str(out))
+    assert ok, detail
+
+
 def test_a_patched_pytest_is_a_failed_test(tmp_path):
     folder = grading_folder(
         tmp_path,
