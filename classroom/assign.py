@@ -954,6 +954,9 @@ def hidden_paths(uploaded: str | None) -> list[str]:
             hidden.append(path)
     if uploaded is not None:
         hidden.append(os.path.realpath(uploaded))
+        # make's files beside a copy it wrote (DIR.teacher.json, DIR.autograder.zip: the reference), by name
+        stem = os.path.realpath(uploaded).rstrip(os.sep)
+        hidden += [stem + suffix for suffix in (".teacher.json", ".autograder.zip") if os.path.isfile(stem + suffix)]
     return hidden
 
 

@@ -1064,6 +1064,8 @@ def test_in_the_sandbox_the_teachers_manifest_and_autograder_zip_are_hidden(tmp_
     )
     ok, detail, _ = assign.run_pytest(folder, "tests/test_attack.py::test_look", 60, box=box, uploaded=str(out))
     assert ok, detail
+    # without --manifest too: make's files beside the copy, by their names
+    assert {os.path.realpath(manifest), os.path.realpath(archive)} <= set(assign.hidden_paths(str(out)))
 
 
 def test_a_patched_pytest_is_a_failed_test(tmp_path):
