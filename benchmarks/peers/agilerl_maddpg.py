@@ -101,39 +101,29 @@ def net_config(hidden: int, layer_norm: bool) -> dict:
     }
 
 
-EVALUATION_SEED_OFFSET = 10_000  # maddpg.py's: the evaluation's episodes are not the first training episodes
-
-
 def evaluate(agent, args: argparse.Namespace, mpe_utils) -> dict:
-    """The project's noise-free evaluation (maddpg.py's `evaluate`, its task metrics from mpe_utils)
-    with AgileRL's actors in evaluation mode (no OU noise), on the same env with benchmark data."""
-    import numpy as np
+    """The project's noise-free evaluation (evaluation.py) with AgileRL's actors in evaluation mode
+    (no OU noise), on the same env with benchmark data."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import evaluation
 
     env = mpe_utils.make_env(args.env, {"n_agents": args.n_agents}, args.max_cycles, benchmark_data=True)
     if not args.grouped:
         env = RenamedAgents(env, [name.replace("_", "") for name in env.possible_agents])
     names = list(env.possible_agents)
+
+    def act(obs: dict) -> dict:
+        action, _ = agent.get_action(obs={name: obs[name][None] for name in names}, infos=None)
+        return {name: action[name][0] for name in names}
+
     agent.set_training_mode(False)
-    returns, metrics = np.zeros((args.eval_episodes, len(names))), []
-    for episode in range(args.eval_episodes):
-        obs, info = env.reset(seed=args.seed + EVALUATION_SEED_OFFSET + episode)
-        totals: dict[str, float] = {}
-        for _ in range(args.max_cycles):
-            action, _ = agent.get_action(obs={name: obs[name][None] for name in names}, infos=None)
-            obs, rewards, terminations, truncations, infos = env.step({name: action[name][0] for name in names})
-            returns[episode] += [rewards[name] for name in names]
-            for key, value in mpe_utils.step_task_metrics(args.env, infos, names).items():
-                totals[key] = totals.get(key, 0.0) + value
-            if any(terminations.values()) or any(truncations.values()):
-                break
-        metrics.append(totals)
-    agent.set_training_mode(True)
-    return {
-        "episodes": args.eval_episodes,
-        "action": "AgileRL's actors, training mode off (no exploration noise)",
-        "return_per_agent_mean": float(returns.mean()),
-        "task_metrics": mpe_utils.summarize_task_metrics(args.env, metrics, args.max_cycles),
-    }
+    try:
+        return evaluation.evaluate(
+            env, act, args.eval_episodes, args.seed, args.env, args.max_cycles,
+            "AgileRL's actors, training mode off (no exploration noise)",
+        )  # fmt: skip
+    finally:
+        agent.set_training_mode(True)
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -34,7 +34,6 @@ import time
 from importlib import metadata
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-EVALUATION_SEED_OFFSET = 10_000  # maddpg.py's: the evaluation's episodes are not the first training episodes
 
 
 def alias_mpe2() -> None:
@@ -76,40 +75,29 @@ class EpisodeReturns(Callback):
 
 
 def evaluate(policy, n_agents: int, episodes: int, seed: int, max_cycles: int) -> dict:
-    """The project's noise-free evaluation (maddpg.py's `evaluate`, its task metrics from
-    mpe_utils) with BenchMARL's policy acting deterministically (its exploration off)."""
+    """The project's noise-free evaluation (evaluation.py) with BenchMARL's policy acting
+    deterministically (its exploration off)."""
     import numpy as np
     import torch
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    sys.path.insert(0, ROOT)
+    sys.path[:0] = [ROOT, os.path.dirname(os.path.abspath(__file__))]
+    import evaluation
     import mpe_utils
 
     env = mpe_utils.make_env("simple_spread", {"n_agents": n_agents}, max_cycles=max_cycles, benchmark_data=True)
     names = list(env.possible_agents)
-    returns, metrics = np.zeros((episodes, len(names))), []
+
+    def act(obs: dict) -> dict:
+        observation = torch.as_tensor(np.stack([obs[name] for name in names]), dtype=torch.float32)
+        action = policy(TensorDict({("agent", "observation"): observation}, batch_size=[]))["agent", "action"].numpy()
+        return {name: action[i] for i, name in enumerate(names)}
+
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        for episode in range(episodes):
-            obs, _ = env.reset(seed=seed + EVALUATION_SEED_OFFSET + episode)
-            totals: dict[str, float] = {}
-            for _ in range(max_cycles):
-                observation = torch.as_tensor(np.stack([obs[name] for name in names]), dtype=torch.float32)
-                out = policy(TensorDict({("agent", "observation"): observation}, batch_size=[]))
-                action = out["agent", "action"].numpy()
-                obs, rewards, terminations, truncations, infos = env.step({n: action[i] for i, n in enumerate(names)})
-                returns[episode] += [rewards[name] for name in names]
-                for key, value in mpe_utils.step_task_metrics("simple_spread", infos, names).items():
-                    totals[key] = totals.get(key, 0.0) + value
-                if any(terminations.values()) or any(truncations.values()):
-                    break
-            metrics.append(totals)
-    return {
-        "episodes": episodes,
-        "action": "BenchMARL's policy, ExplorationType.DETERMINISTIC",
-        "return_per_agent_mean": float(returns.mean()),
-        "task_metrics": mpe_utils.summarize_task_metrics("simple_spread", metrics, max_cycles),
-    }
+        return evaluation.evaluate(
+            env, act, episodes, seed, "simple_spread", max_cycles, "BenchMARL's policy, ExplorationType.DETERMINISTIC"
+        )
 
 
 def run(args: argparse.Namespace) -> dict:
