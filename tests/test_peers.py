@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -143,23 +144,25 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
     curves, and the table's Welch interval against maddpg.py (scipy's, recomputed here)."""
     from scipy import stats
 
-    work = tmp_path / "work"
-    done = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "maddpg.py"), "--env", "simple_spread", "--n-agents", "3",
-         "--total-episodes", "200", "--output-dir", str(work), "--save-model", "--eval-episodes", "5", "--seed", "3"],
-        capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"},
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    read = peer_returns.maddpg_result(str(work))
-    assert len(read["returns"]) == 200 and set(read["evaluation"]["task_metrics"]) == set(peer_returns.METRICS)
     root, results = tmp_path / "runs", tmp_path / "results"
     root.mkdir(), results.mkdir()
+    args = peer_returns.argparse.Namespace(episodes=200, root=str(root), agilerl_python=None, benchmarl_python=None)
+    began = time.perf_counter()
+    read = peer_returns.one_run("maddpg", 3, args)  # the runner's own path: maddpg.py in a subprocess, then its folder
+    wall = time.perf_counter() - began
+    assert read["episodes"] == 200 and len(read["returns"]) == 200
+    assert set(read["evaluation"]["task_metrics"]) == set(peer_returns.METRICS)
+    # the child's CPU seconds: more than its training (one thread, never idle), less than the wall time
+    # around it on two cores (one torch thread)
+    assert read["seconds"] * 0.5 < read["cpu_seconds_per_1000_episodes"] * 0.2 < 1.2 * wall, read
+    assert read["process_seconds"] <= wall and len(read["load_average_1min"]) == 2
     finals = {"maddpg": [-20.0, -21.0, -19.5], "agilerl": [-23.0, -22.0, -24.5]}
     for name, values in finals.items():
         for seed, final in enumerate(values, 1):
             run = {
                 "implementation": name, "seed": seed, "episodes": 200, "final_return_agent": final,
                 "seconds_per_1000_episodes": 10.0 * (1 if name == "maddpg" else 4 + seed), "returns": [final] * 200,
+                "cpu_seconds_per_1000_episodes": 9.0 * (1 if name == "maddpg" else 2 + seed), "load_average_1min": [1.0, 2.5],
                 "return_seconds": [0.05 * k for k in range(1, 201)], "commit": "abc", "machine": "test",
                 "finished_at": "now", "evaluation": {"return_per_agent_mean": final, "task_metrics": read["evaluation"]["task_metrics"]},
             }  # fmt: skip
@@ -171,7 +174,14 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
         assert out.returncode == 0, out.stderr
     with open(results / "peers_return.csv") as f:
         rows = list(peer_returns.csv.DictReader(f))
-    assert {"implementation", "seed", "episodes", "final_return_agent", "seconds_per_1000_episodes"} <= set(rows[0])
+    assert {
+        "implementation",
+        "seed",
+        "episodes",
+        "final_return_agent",
+        "seconds_per_1000_episodes",
+        "cpu_seconds_per_1000_episodes",
+    } <= set(rows[0])
     assert len(rows) == 6
     with open(results / "peers_curves.csv") as f:
         assert len(list(f)) == 1 + 6 * 2  # a point per 100 episodes per run
@@ -179,5 +189,6 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
     test = stats.ttest_ind(finals["agilerl"], finals["maddpg"], equal_var=False)
     low, high = test.confidence_interval(0.95)
     assert f"-3.00 [{low:+.2f}, {high:+.2f}], p = {test.pvalue:.3f}" in table, table
-    assert "| 6.00 (5.00-7.00) |" in table  # time ratios per seed: 5, 6, 7
+    assert "| 6.00 (5.00-7.00) |" in table  # wall-time ratios per seed: 5, 6, 7
+    assert "| 4.00 (3.00-5.00) |" in table  # CPU-time ratios per seed: 3, 4, 5
     assert (results / "peers_return.png").stat().st_size > 0

@@ -30,6 +30,7 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -105,7 +106,8 @@ def one_run(implementation: str, seed: int, args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory(prefix=f"peers-{implementation}-") as work:
         command = command_for(implementation, seed, args.episodes, args, work)
         log_path = os.path.join(args.root, f"{implementation}_s{seed}.log")
-        started = time.perf_counter()
+        started, load_before = time.perf_counter(), os.getloadavg()[0]
+        children_before = resource.getrusage(resource.RUSAGE_CHILDREN)
         with open(log_path, "w") as log:
             done = subprocess.run(
                 command, stdout=subprocess.PIPE, stderr=log, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}
@@ -118,6 +120,11 @@ def one_run(implementation: str, seed: int, args: argparse.Namespace) -> dict:
             result = json.loads(done.stdout.strip().splitlines()[-1])
             result["seconds"] = result.get("run_seconds", result.get("seconds"))
         result["process_seconds"] = time.perf_counter() - started
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        # the CPU seconds the run used (user + system, all its threads): its cost even where it waited for a
+        # core, since the wall seconds of a run beside other work measure the load as much as the code
+        result["cpu_seconds"] = (children.ru_utime - children_before.ru_utime) + (children.ru_stime - children_before.ru_stime)
+        result["load"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     returns = result["returns"]
     if len(returns) != args.episodes:
         raise RuntimeError(f"{implementation} seed {seed} recorded {len(returns)} episodes, not {args.episodes}")
@@ -129,6 +136,9 @@ def one_run(implementation: str, seed: int, args: argparse.Namespace) -> dict:
         "final_return_agent": sum(last) / len(last),
         "seconds": result["seconds"],
         "seconds_per_1000_episodes": 1000 * result["seconds"] / len(returns),
+        "cpu_seconds_per_1000_episodes": 1000 * result["cpu_seconds"] / len(returns),
+        "process_seconds": result["process_seconds"],
+        "load_average_1min": result["load"],
         "evaluation": result["evaluation"],
         "returns": returns,
         "return_seconds": result["return_seconds"],
@@ -192,8 +202,8 @@ def cmd_list(args: argparse.Namespace) -> None:
 
 METRICS = ("collisions_per_episode", "mean_min_dist_sum_per_step", "mean_occupied_landmarks_per_step")
 COLUMNS = (
-    "implementation", "seed", "episodes", "final_return_agent", "seconds_per_1000_episodes", "eval_return_agent",
-    *METRICS, "commit", "machine", "finished_at",
+    "implementation", "seed", "episodes", "final_return_agent", "seconds_per_1000_episodes",
+    "cpu_seconds_per_1000_episodes", "load_average_1min", "eval_return_agent", *METRICS, "commit", "machine", "finished_at",
 )  # fmt: skip
 
 
@@ -209,7 +219,8 @@ def cmd_collect(args: argparse.Namespace) -> None:
             writer.writerow(
                 [
                     run["implementation"], run["seed"], run["episodes"], round(run["final_return_agent"], 4),
-                    round(run["seconds_per_1000_episodes"], 3), round(run["evaluation"]["return_per_agent_mean"], 4),
+                    round(run["seconds_per_1000_episodes"], 3), round(run["cpu_seconds_per_1000_episodes"], 3),
+                    "/".join(str(x) for x in run["load_average_1min"]), round(run["evaluation"]["return_per_agent_mean"], 4),
                     *[round(metrics[key], 4) for key in METRICS], run["commit"], run["machine"], run["finished_at"],
                 ]
             )  # fmt: skip
@@ -236,6 +247,13 @@ def welch(a: list[float], b: list[float]) -> tuple[float, float, float, float]:
     return difference, low, high, test.pvalue
 
 
+def median_range(values: list[float]) -> str:
+    values = sorted(values)
+    middle = len(values) // 2
+    median = values[middle] if len(values) % 2 else (values[middle - 1] + values[middle]) / 2
+    return f"{median:.2f} ({values[0]:.2f}-{values[-1]:.2f})"
+
+
 def cmd_report(args: argparse.Namespace) -> None:
     with open(os.path.join(args.results, "peers_return.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
@@ -243,8 +261,9 @@ def cmd_report(args: argparse.Namespace) -> None:
     base = {int(row["seed"]): row for row in by["maddpg"]}
     lines = [
         "| implementation | seeds | final return per agent (mean +/- sd) | minus maddpg.py, Welch 95% | "
-        "collisions / distance / occupied (noise-free) | s / 1000 episodes | / maddpg.py, median (range) over seeds |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "collisions / distance / occupied (noise-free) | training s / 1000 episodes | / maddpg.py's, same seed: median (range) | "
+        "CPU s / 1000 episodes (whole process) | / maddpg.py's, same seed: median (range) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name in IMPLEMENTATIONS:
         group = by[name]
@@ -253,21 +272,18 @@ def cmd_report(args: argparse.Namespace) -> None:
         finals = [float(row["final_return_agent"]) for row in group]
         mean = sum(finals) / len(finals)
         sd = math.sqrt(sum((x - mean) ** 2 for x in finals) / (len(finals) - 1)) if len(finals) > 1 else float("nan")
-        versus, ratio = "", ""
+        versus = ""
         if name != "maddpg" and len(group) > 1 and len(base) > 1:
             d, low, high, p = welch(finals, [float(row["final_return_agent"]) for row in by["maddpg"]])
             versus = f"{d:+.2f} [{low:+.2f}, {high:+.2f}], p = {p:.3f}"
-        ratios = sorted(
-            float(row["seconds_per_1000_episodes"]) / float(base[int(row["seed"])]["seconds_per_1000_episodes"])
-            for row in group
-            if int(row["seed"]) in base
-        )
-        if name != "maddpg" and ratios:
-            ratio = f"{ratios[len(ratios) // 2] if len(ratios) % 2 else sum(ratios[len(ratios) // 2 - 1 : len(ratios) // 2 + 1]) / 2:.2f} ({ratios[0]:.2f}-{ratios[-1]:.2f})"
         metrics = " / ".join(f"{sum(float(row[key]) for row in group) / len(group):.2f}" for key in METRICS)
-        seconds = sum(float(row["seconds_per_1000_episodes"]) for row in group) / len(group)
+        times = []
+        for column in ("seconds_per_1000_episodes", "cpu_seconds_per_1000_episodes"):
+            seconds = sum(float(row[column]) for row in group) / len(group)
+            ratios = [float(row[column]) / float(base[int(row["seed"])][column]) for row in group if int(row["seed"]) in base]
+            times += [f"{seconds:.1f}", median_range(ratios) if name != "maddpg" and ratios else ""]
         lines.append(
-            f"| {LABELS[name]} | {len(group)} | {mean:.2f} +/- {sd:.2f} | {versus} | {metrics} | {seconds:.1f} | {ratio} |"
+            f"| {LABELS[name]} | {len(group)} | {mean:.2f} +/- {sd:.2f} | {versus} | {metrics} | " + " | ".join(times) + " |"
         )
     with open(os.path.join(args.results, "peers_return.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
