@@ -1242,10 +1242,17 @@ def checked_args(args: Args) -> tuple[Args, Optional[dict[str, Any]]]:
             enter_numerics(numerics_settings("portable"), "--numerics portable")
         if args.evaluate:
             checkpoint = load_checkpoint(args.evaluate)
+            saved = checkpoint["args"]
             # the architecture is the checkpoint's, and so is the reward unless --reward is typed
-            args.hidden_dim, args.agent_id = checkpoint["args"]["hidden_dim"], checkpoint["args"]["agent_id"]
+            args.hidden_dim, args.agent_id = saved["hidden_dim"], saved["agent_id"]
             if "reward" not in typed:
-                args.reward = checkpoint["args"]["reward"]
+                args.reward = saved["reward"]
+            # and so is the scenario (its env, counts and episode length) unless --env names another:
+            # `--evaluate runs/RUN/checkpoint.pt` evaluates a run of the card's --n-agents 4 as it is
+            if "env" not in typed or args.env == saved["env"]:
+                for field in ["env", "max_cycles", *mpe_utils.COUNT_FLAGS]:
+                    if field not in typed and field in saved:
+                        setattr(args, field, saved[field])
     except ConfigError as error:
         fail(str(error))
     return args, checkpoint

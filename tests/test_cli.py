@@ -415,3 +415,23 @@ def test_evaluate_takes_the_reward_of_the_checkpoint(tmp_path):
     shared, own = evaluations
     # the shared reward of an episode is 2 * (the sum of mpe2's) - 25 N, below 3 times one agent's own
     assert shared["agent_0"] < 3 * own["agent_0"] < 0
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_evaluate_takes_the_scenario_of_the_checkpoint(script, tmp_path):
+    """`--evaluate runs/RUN/checkpoint.pt`, as the README types it, evaluates a run made with other
+    counts and episode length than the defaults; a typed count still must fit the checkpoint."""
+    made = run(
+        script, *SHORT, "--total-episodes", "4", "--n-agents", "2", "--max-cycles", "10", "--save-model", output_dir=tmp_path
+    )
+    assert made.returncode == 0, made.stderr
+    checkpoint = os.path.join(only_run_dir(tmp_path), "checkpoint.pt")
+    out = run(script, "--evaluate", checkpoint, "--eval-episodes", "2")
+    assert out.returncode == 0, out.stderr
+    with open(os.path.join(only_run_dir(tmp_path), "evaluation.json")) as f:
+        evaluation = json.load(f)
+    assert sorted(evaluation["return_per_agent"]) == ["agent_0", "agent_1"]
+    assert evaluation["episodes"] == 2
+    assert_one_line_error(
+        run_in_process(script, "--evaluate", checkpoint, "--n-agents", "3"), "is for simple_spread with max_cycles 10"
+    )
