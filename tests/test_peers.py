@@ -163,6 +163,7 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
                 "implementation": name, "seed": seed, "episodes": 200, "final_return_agent": final,
                 "seconds_per_1000_episodes": 10.0 * (1 if name == "maddpg" else 4 + seed), "returns": [final] * 200,
                 "cpu_seconds_per_1000_episodes": 9.0 * (1 if name == "maddpg" else 2 + seed), "load_average_1min": [1.0, 2.5],
+                "process_seconds": 0.2 * 10.0 * (1 if name == "maddpg" else 4 + seed) + 1.0,
                 "return_seconds": [0.05 * k for k in range(1, 201)], "commit": "abc", "machine": "test",
                 "finished_at": "now", "evaluation": {"return_per_agent_mean": final, "task_metrics": read["evaluation"]["task_metrics"]},
             }  # fmt: skip
@@ -184,7 +185,11 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
     } <= set(rows[0])
     assert len(rows) == 6
     with open(results / "peers_curves.csv") as f:
-        assert len(list(f)) == 1 + 6 * 2  # a point per 100 episodes per run
+        curves = list(peer_returns.csv.DictReader(f))
+    assert len(curves) == 6 * 2  # a point per 100 episodes per run
+    # maddpg.py seed 1 at episode 100: 5.0 wall seconds; its CPU share 1.8 s of CPU over 3.0 s of process
+    first = curves[[row["implementation"] for row in curves].index("maddpg")]
+    assert (first["episode"], float(first["seconds"]), float(first["cpu_seconds"])) == ("100", 5.0, pytest.approx(3.0))
     table = (results / "peers_return.md").read_text()
     test = stats.ttest_ind(finals["agilerl"], finals["maddpg"], equal_var=False)
     low, high = test.confidence_interval(0.95)

@@ -226,14 +226,19 @@ def cmd_collect(args: argparse.Namespace) -> None:
             )  # fmt: skip
     with open(os.path.join(args.results, "peers_curves.csv"), "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["implementation", "seed", "episode", "return_agent_mean_100", "seconds"])
+        writer.writerow(["implementation", "seed", "episode", "return_agent_mean_100", "seconds", "cpu_seconds"])
         for run in runs:
             returns, seconds = run["returns"], run["return_seconds"]
+            # the CPU seconds at an episode's end, taken as the wall seconds times the run's CPU share (its
+            # CPU seconds over its process's wall seconds): exact on an idle core, where the share is about
+            # 1, and the fair axis beside other work, where a run waited for a core
+            share = run["cpu_seconds_per_1000_episodes"] * run["episodes"] / 1000 / run["process_seconds"]
             for end in range(CURVE_EVERY, len(returns) + 1, CURVE_EVERY):
                 chunk = returns[end - CURVE_EVERY : end]
                 writer.writerow(
-                    [run["implementation"], run["seed"], end, round(sum(chunk) / len(chunk), 4), round(seconds[end - 1], 2)]
-                )
+                    [run["implementation"], run["seed"], end, round(sum(chunk) / len(chunk), 4), round(seconds[end - 1], 2),
+                     round(seconds[end - 1] * share, 2)]
+                )  # fmt: skip
     print(f"wrote {len(runs)} runs to {args.results}/peers_return.csv and peers_curves.csv")
 
 
@@ -307,12 +312,12 @@ def plot(rows: list[dict], results: str) -> None:
         seeds = sorted({row["seed"] for row in mine})
         episodes = sorted({int(row["episode"]) for row in mine})
         mean = [sum(float(r["return_agent_mean_100"]) for r in mine if int(r["episode"]) == e) / len(seeds) for e in episodes]
-        seconds = [sum(float(r["seconds"]) for r in mine if int(r["episode"]) == e) / len(seeds) for e in episodes]
+        seconds = [sum(float(r["cpu_seconds"]) for r in mine if int(r["episode"]) == e) / len(seeds) for e in episodes]
         label = f"{LABELS[name]} ({len(seeds)} seeds)"
         axes[0].plot(episodes, mean, label=label)
         axes[1].plot(seconds, mean, label=label)
     axes[0].set_xlabel("episode")
-    axes[1].set_xlabel("training seconds (mean over seeds, one thread)")
+    axes[1].set_xlabel("training CPU seconds (mean over seeds, one thread; wall seconds x the run's CPU share)")
     for axis in axes:
         axis.set_ylabel("return per agent, mean of 100 episodes, mean over seeds")
         axis.legend(fontsize=8)
