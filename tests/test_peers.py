@@ -197,3 +197,50 @@ def test_return_runs_collect_into_the_committed_columns_and_a_welch_table(tmp_pa
     assert "| 6.00 (5.00-7.00) |" in table  # wall-time ratios per seed: 5, 6, 7
     assert "| 4.00 (3.00-5.00) |" in table  # CPU-time ratios per seed: 3, 4, 5
     assert (results / "peers_return.png").stat().st_size > 0
+
+
+def synthetic_run(name: str, seed: int, final: float, episodes: int = 200) -> dict:
+    metrics = {key: 1.0 for key in peer_returns.METRICS}
+    return {
+        "implementation": name, "seed": seed, "episodes": episodes, "final_return_agent": final,
+        "seconds_per_1000_episodes": 10.0, "cpu_seconds_per_1000_episodes": 9.0, "load_average_1min": [1.0, 1.0],
+        "process_seconds": 3.0, "returns": [final] * episodes, "return_seconds": [0.01 * k for k in range(1, episodes + 1)],
+        "commit": "abc", "machine": "test", "finished_at": "now",
+        "evaluation": {"return_per_agent_mean": final, "task_metrics": metrics},
+    }  # fmt: skip
+
+
+@pytest.mark.unit
+def test_collect_keeps_the_committed_runs_of_other_sessions_and_run_skips_them(tmp_path, capsys):
+    """A session's machine is gone with its JSONs: collecting the next session's runs must keep the
+    rows (and curves) already committed, replace only the runs collected again, and `run`/`list` must
+    not run again what peers_return.csv holds."""
+    results = tmp_path / "results"
+    results.mkdir()
+    earlier, later = tmp_path / "earlier", tmp_path / "later"
+    for root, runs in (
+        (earlier, [("maddpg", 1, -15.0), ("agilerl", 1, -21.0)]),
+        (later, [("maddpg", 1, -16.0), ("benchmarl", 2, -18.0)]),
+    ):
+        root.mkdir()
+        for name, seed, final in runs:
+            (root / f"{name}_s{seed}.json").write_text(json.dumps(synthetic_run(name, seed, final)))
+    for root in (earlier, later):
+        peer_returns.cmd_collect(peer_returns.argparse.Namespace(root=str(root), results=str(results)))
+    with open(results / "peers_return.csv") as f:
+        rows = [
+            (row["implementation"], row["seed"], float(row["final_return_agent"])) for row in peer_returns.csv.DictReader(f)
+        ]
+    # agilerl seed 1 kept from the earlier session; maddpg seed 1 replaced by its run collected now; sorted
+    assert rows == [("maddpg", "1", -16.0), ("agilerl", "1", -21.0), ("benchmarl", "2", -18.0)]
+    with open(results / "peers_curves.csv") as f:
+        curves = [(row["implementation"], row["seed"], row["episode"]) for row in peer_returns.csv.DictReader(f)]
+    assert curves == [(name, seed, str(e)) for name, seed, _ in rows for e in (100, 200)]
+    capsys.readouterr()  # collect's own lines
+    empty = tmp_path / "new_machine"
+    args = peer_returns.argparse.Namespace(
+        implementations=["maddpg", "agilerl"], seeds=[1, 2], root=str(empty), results=str(results)
+    )
+    peer_returns.cmd_list(args)
+    listed = capsys.readouterr().out.splitlines()
+    assert [line.split(": ")[1] for line in listed] == ["collected", "collected", "to run", "to run"], listed

@@ -16,8 +16,11 @@ $AGILERL_PYTHON / $BENCHMARL_PYTHON, else .venv-agilerl / .venv-benchmarl in the
 Each run writes one JSON (`<root>/<implementation>_s<seed>.json`, written whole, so a stopped run
 leaves nothing half-done; `--root`, default $PEERS_ROOT, else benchmarks/peers/runs, which git
 ignores) with the per-episode returns (mean over agents), the final return per agent (the last
-1000 episodes), the evaluation, the seconds, the commit and the machine. `run` skips what is there,
-and takes the implementations in a rotated order per seed (seed 1: maddpg, agilerl, benchmarl; seed
+1000 episodes), the evaluation, the seconds, the commit and the machine. `collect` merges them into
+the committed results: a row of peers_return.csv (and its curve) whose run has no JSON here is kept,
+so that runs made on other machines or in earlier sessions add up. `run` skips what is there and
+what peers_return.csv already holds (a run is never left only on a machine's disk: collect and
+commit each one as it finishes; delete its rows to run it again), and takes the implementations in a rotated order per seed (seed 1: maddpg, agilerl, benchmarl; seed
 2: agilerl, benchmarl, maddpg; ...), one at a time, so that each seed's three runs are timed back to
 back, alternating, on the same machine: the time ratios are taken within a seed. A run stopped
 midway is run again whole: they take 10 to 20 minutes each on an idle core."""
@@ -162,6 +165,15 @@ def planned(args: argparse.Namespace) -> list[tuple[str, int]]:
     return order
 
 
+def collected(results: str) -> set[tuple[str, int]]:
+    """The (implementation, seed) pairs in results' peers_return.csv: collected here or elsewhere."""
+    try:
+        with open(os.path.join(results, "peers_return.csv"), newline="") as f:
+            return {(row["implementation"], int(row["seed"])) for row in csv.DictReader(f)}
+    except (OSError, KeyError, ValueError, csv.Error):
+        return set()
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     os.makedirs(args.root, exist_ok=True)
     for implementation in args.implementations:
@@ -169,8 +181,17 @@ def cmd_run(args: argparse.Namespace) -> None:
             python = command_for(implementation, 1, 1, args, "")[0]
             if not os.path.exists(python):
                 sys.exit(f"error: no {implementation} python at {python} (benchmarks/peers/README.md makes its venv)")
-    todo = [(name, seed) for name, seed in planned(args) if not os.path.exists(path_of(args.root, name, seed))]
-    print(f"{len(todo)} runs to do of {len(planned(args))}, one at a time, into {args.root}", flush=True)
+    in_results = collected(args.results)
+    todo = [
+        (name, seed)
+        for name, seed in planned(args)
+        if not os.path.exists(path_of(args.root, name, seed)) and (name, seed) not in in_results
+    ]
+    print(
+        f"{len(todo)} runs to do of {len(planned(args))} ({sum(pair in in_results for pair in planned(args))} already in "
+        f"{os.path.join(args.results, 'peers_return.csv')}), one at a time, into {args.root}",
+        flush=True,
+    )
     for k, (name, seed) in enumerate(todo, 1):
         began = time.perf_counter()
         result = one_run(name, seed, args)
@@ -195,9 +216,10 @@ def finished(root: str) -> list[dict]:
 
 
 def cmd_list(args: argparse.Namespace) -> None:
-    done = {(run["implementation"], run["seed"]) for run in finished(args.root)}
+    done, in_results = {(run["implementation"], run["seed"]) for run in finished(args.root)}, collected(args.results)
     for name, seed in planned(args):
-        print(f"{name:10s} seed {seed}: {'done' if (name, seed) in done else 'to run'}")
+        state = "done" if (name, seed) in done else "collected" if (name, seed) in in_results else "to run"
+        print(f"{name:10s} seed {seed}: {state}")
 
 
 METRICS = ("collisions_per_episode", "mean_min_dist_sum_per_step", "mean_occupied_landmarks_per_step")
@@ -207,39 +229,63 @@ COLUMNS = (
 )  # fmt: skip
 
 
+def kept_rows(path: str, replaced: set[tuple[str, int]]) -> list[dict]:
+    """The rows of a committed CSV whose (implementation, seed) is not collected again now."""
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return [row for row in csv.DictReader(f) if (row["implementation"], int(row["seed"])) not in replaced]
+
+
+def write_merged(path: str, columns: tuple[str, ...], rows: list[dict]) -> int:
+    """Write rows sorted by (implementation, seed, episode) into path whole (a temporary renamed into place)."""
+    rows = sorted(
+        rows, key=lambda row: (IMPLEMENTATIONS.index(row["implementation"]), int(row["seed"]), int(row.get("episode", 0)))
+    )
+    temporary = f"{path}.tmp{os.getpid()}"
+    with open(temporary, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(temporary, path)
+    return len(rows)
+
+
+CURVE_COLUMNS = ("implementation", "seed", "episode", "return_agent_mean_100", "seconds", "cpu_seconds")
+
+
 def cmd_collect(args: argparse.Namespace) -> None:
     runs = finished(args.root)
     if not runs:
         sys.exit(f"error: no finished runs in {args.root}")
-    with open(os.path.join(args.results, "peers_return.csv"), "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(COLUMNS)
-        for run in runs:
-            metrics = run["evaluation"]["task_metrics"]
-            writer.writerow(
-                [
-                    run["implementation"], run["seed"], run["episodes"], round(run["final_return_agent"], 4),
-                    round(run["seconds_per_1000_episodes"], 3), round(run["cpu_seconds_per_1000_episodes"], 3),
-                    "/".join(str(x) for x in run["load_average_1min"]), round(run["evaluation"]["return_per_agent_mean"], 4),
-                    *[round(metrics[key], 4) for key in METRICS], run["commit"], run["machine"], run["finished_at"],
-                ]
-            )  # fmt: skip
-    with open(os.path.join(args.results, "peers_curves.csv"), "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["implementation", "seed", "episode", "return_agent_mean_100", "seconds", "cpu_seconds"])
-        for run in runs:
-            returns, seconds = run["returns"], run["return_seconds"]
-            # the CPU seconds at an episode's end, taken as the wall seconds times the run's CPU share (its
-            # CPU seconds over its process's wall seconds): exact on an idle core, where the share is about
-            # 1, and the fair axis beside other work, where a run waited for a core
-            share = run["cpu_seconds_per_1000_episodes"] * run["episodes"] / 1000 / run["process_seconds"]
-            for end in range(CURVE_EVERY, len(returns) + 1, CURVE_EVERY):
-                chunk = returns[end - CURVE_EVERY : end]
-                writer.writerow(
-                    [run["implementation"], run["seed"], end, round(sum(chunk) / len(chunk), 4), round(seconds[end - 1], 2),
-                     round(seconds[end - 1] * share, 2)]
-                )  # fmt: skip
-    print(f"wrote {len(runs)} runs to {args.results}/peers_return.csv and peers_curves.csv")
+    replaced = {(run["implementation"], run["seed"]) for run in runs}
+    rows, curves = [], []
+    for run in runs:
+        metrics = run["evaluation"]["task_metrics"]
+        values = [
+            run["implementation"], run["seed"], run["episodes"], round(run["final_return_agent"], 4),
+            round(run["seconds_per_1000_episodes"], 3), round(run["cpu_seconds_per_1000_episodes"], 3),
+            "/".join(str(x) for x in run["load_average_1min"]), round(run["evaluation"]["return_per_agent_mean"], 4),
+            *[round(metrics[key], 4) for key in METRICS], run["commit"], run["machine"], run["finished_at"],
+        ]  # fmt: skip
+        rows.append(dict(zip(COLUMNS, values)))
+        returns, seconds = run["returns"], run["return_seconds"]
+        # the CPU seconds at an episode's end, taken as the wall seconds times the run's CPU share (its
+        # CPU seconds over its process's wall seconds): exact on an idle core, where the share is about
+        # 1, and the fair axis beside other work, where a run waited for a core
+        share = run["cpu_seconds_per_1000_episodes"] * run["episodes"] / 1000 / run["process_seconds"]
+        for end in range(CURVE_EVERY, len(returns) + 1, CURVE_EVERY):
+            chunk = returns[end - CURVE_EVERY : end]
+            values = [run["implementation"], run["seed"], end, round(sum(chunk) / len(chunk), 4), round(seconds[end - 1], 2),
+                      round(seconds[end - 1] * share, 2)]  # fmt: skip
+            curves.append(dict(zip(CURVE_COLUMNS, values)))
+    # the committed rows of runs not in this root (another machine, an earlier session) are kept; a run
+    # collected now replaces its own
+    runs_path, curves_path = os.path.join(args.results, "peers_return.csv"), os.path.join(args.results, "peers_curves.csv")
+    kept = kept_rows(runs_path, replaced)
+    total = write_merged(runs_path, COLUMNS, kept + rows)
+    write_merged(curves_path, CURVE_COLUMNS, kept_rows(curves_path, replaced) + curves)
+    print(f"wrote {total} runs ({len(runs)} from {args.root}, {len(kept)} kept) to {runs_path} and peers_curves.csv")
 
 
 def welch(a: list[float], b: list[float]) -> tuple[float, float, float, float]:
