@@ -4,9 +4,11 @@
 # method changes: `diff maddpg.py maddpg_ps.py` reads as the paper's contribution.
 # docs/implementation.md lists every departure (DEVIATION Dn below) and every choice
 # where the paper is open (In below). Two of those choices go beyond the paper by default, because
-# its own reading ends below MADDPG (docs/results.md, "How the default is chosen"): receivers take
-# the sender's Adam moments (I6) and a shared critic is re-slotted to its receiver (I8).
-# `--no-share-optimizer-state --critic-slots sender` runs the paper's reading.
+# its own reading ends below MADDPG (docs/results.md, "How the default is chosen" and "The second
+# rule"): receivers take the sender's Adam moments (I6), and a shared critic is re-slotted to its
+# receiver where the class's agents get rewards of their own, sent as it is where they all get the
+# same reward (I9, over I8's two readings). `--no-share-optimizer-state --critic-slots sender` runs
+# the paper's reading.
 #
 # Algorithm 1 of the paper (MADDPG via Parameters Sharing), as the lines are tagged in this file:
 #  [Alg1 L1]  Initialize environment, agents network parameters
@@ -194,8 +196,8 @@ class Args:
     """the fraction of --total-episodes over which the linear schedule moves, then stays (I4)"""
     share_noise: float = 0.0
     """std of Gaussian noise added to the transmitted parameters (paper VII, future work (2))"""
-    critic_slots: Literal["sender", "aligned", "auto"] = "aligned"
-    """a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper), or per class by its reward (auto: sender where the class's agents all get the same reward, else aligned; I9)"""
+    critic_slots: Literal["sender", "aligned", "auto"] = "auto"
+    """per class by its reward (auto: as sent where the class's agents all get the same reward, else aligned; beyond the paper; I9, the second rule's choice), a shared critic with the first-layer columns of the sender's and the receiver's observation and action blocks swapped, so that it values the receiver's slot (aligned; beyond the paper; I8), or as sent (sender; the paper)"""
     share_optimizer_state: bool = True
     """receivers' Adam moments are shared like their parameters (beyond the paper; I6); --no-share-optimizer-state: each keeps its own (the paper)"""
 
@@ -987,7 +989,7 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
         + "".join(
             f" ({c}: critics {class_critic_slots(args.critic_slots, args.env, args.reward, c)}, I9)"
             for c in sharing_classes
-            if args.critic_slots == "auto"
+            if args.critic_slots == "auto" and any(net.endswith("critic") for net in args.share_nets)
         )
         + f"; {args.total_episodes} episodes; run directory {run.run_dir}",
         flush=True,

@@ -5,7 +5,8 @@ over random actions and its t against the test's bars (gain > 2, t > 5), per see
     python benchmarks/learning_check_power.py --reading default --seeds 1 2 3 4 5 6 --jobs 1
 
 --reading default: maddpg_ps.py as the card's command runs it (`--share-every 100 --alpha 0.95`,
-its defaults: --share-optimizer-state, --critic-slots aligned); --reading paper: with
+its defaults: --share-optimizer-state, --critic-slots auto, which is aligned on simple_spread: the
+same floats as --critic-slots aligned, which the measurement ran with); --reading paper: with
 `--no-share-optimizer-state --critic-slots sender`, the reading the check used before (its earlier
 measurement: results/learning_check_power.json). Two variants of the same correct code: the
 reference scripts, and a kit copy's (`classroom/assign.py make --functions gumbel_softmax_sample`

@@ -53,7 +53,7 @@ def random_policy_returns(seed: int) -> np.ndarray:
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_trained_policy_beats_random(script, tmp_path):
-    # the card's command on the script's defaults (--share-optimizer-state, --critic-slots aligned)
+    # the card's command on the script's defaults (--share-optimizer-state, --critic-slots auto: aligned on simple_spread)
     extra = ["--share-every", "100", "--alpha", "0.95"] if script == "maddpg_ps.py" else []
     result = run(script, *BUDGET, "--total-episodes", EPISODES[script], *extra, output_dir=tmp_path, timeout=400)
     assert result.returncode == 0, result.stderr

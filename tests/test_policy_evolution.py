@@ -172,14 +172,16 @@ def test_maddpg_ps_auto_critic_slots_share_as_the_reward_decides(reward, same_as
 
 def test_maddpg_ps_on_its_defaults_draws_updates_and_shares_what_the_card_runs():
     """The path the card's command runs: Args' defaults (receivers take the sender's Adam moments, a
-    shared critic is re-slotted), the linear schedule halfway (interval 75) with 20 steps carried from
+    shared critic is re-slotted: I9 on simple_spread's mpe2 reward), the linear schedule halfway (interval 75) with 20 steps carried from
     before, a class that shares and one that does not. Expected, step by step from the given parts: the
     drawn agent's update on its own minibatch; 110 + 20 steps of credit give one share and carry 55;
     the share moves each receiver's parameters and Adam moments alpha of the way to the sender's, a
     critic's first-layer columns aligned; then each agent of the other class on a minibatch of its own."""
     ps = importlib.import_module("maddpg_ps")
     agents, networks, optimizers, buffer, args = setup(ps, 5)
-    assert (args.share_optimizer_state, args.critic_slots, args.share_schedule) == (True, "aligned", "linear")
+    assert (args.share_optimizer_state, args.critic_slots, args.share_schedule) == (True, "auto", "linear")
+    # I9 on the card's scenario: each agent's collisions are its own, so the shared critic is re-slotted
+    assert ps.class_critic_slots(args.critic_slots, args.env, args.reward, "agent") == "aligned"
     classes = {"agent": [0, 1, 2], "adversary": [3, 4]}
     schedule = ps.ShareSchedule(
         classes,

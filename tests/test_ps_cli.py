@@ -218,3 +218,23 @@ def test_resume_takes_flags_that_mean_the_checkpoints_values(tmp_path):
     refused = run("maddpg_ps.py", "--resume", checkpoint, "--total-episodes", "14", "--share-nets", "actor")
     assert refused.returncode == 2
     assert "--share-nets actor differs from the checkpoint's" in refused.stderr
+
+
+@pytest.mark.parametrize(
+    "env_args, slots",
+    [
+        (["--env", "simple_spread"], {"agent": "aligned"}),  # the card's scenario: own collisions
+        (["--env", "simple_spread", "--reward", "team"], {"agent": "sender"}),  # one sum for all
+        (["--env", "simple_tag"], {"adversary": "sender", "agent": "aligned"}),  # +10 to every predator per touch
+    ],
+)
+def test_default_run_sends_critics_as_the_reward_decides(env_args, slots, tmp_path):
+    """The second rule's default, on the path users run (no --critic-slots typed): I9 decides per
+    class from the scenario's reward, says so at the start, and records it in the summary."""
+    result = run("maddpg_ps.py", *env_args, *SHORT, output_dir=tmp_path)
+    assert result.returncode == 0, result.stderr
+    sharing = summary_of(only_run_dir(tmp_path))["sharing"]
+    assert sharing["critic_slots"] == "auto"
+    assert {c: sharing["critic_slots_per_class"][c] for c in slots} == slots
+    for c, decided in slots.items():
+        assert f"{c}: critics {decided}, I9" in result.stdout
