@@ -37,8 +37,8 @@ def maddpg(flags: list[str] | tuple[str, ...] = ()) -> dict:
 
 
 # MADDPG-PS's defaults were the paper's reading when most of these experiments ran: receivers kept
-# their own Adam moments and shared critics went as sent. Now both remedies are the default
-# (docs/implementation.md, I6 and I8), so every maddpg_ps.py run states the reading it leaves unsaid
+# their own Adam moments and shared critics went as sent. Now the default is I6's optimizer state with
+# I9's critics (docs/implementation.md; the second rule), so every maddpg_ps.py run states the reading it leaves unsaid
 # as the paper's: `pinned`, passed to the script and left out of the run's id, so that the
 # committed results keep their ids and every experiment runs what it ran.
 PAPER_READING = {"--share-optimizer-state": ["--no-share-optimizer-state"], "--critic-slots": ["--critic-slots", "sender"]}
