@@ -136,6 +136,11 @@ def test_the_return_runs_rotate_their_order_per_seed():
     assert order[3:6] == [("agilerl", 2), ("benchmarl", 2), ("maddpg", 2)]
     assert order[6:9] == [("benchmarl", 3), ("maddpg", 3), ("agilerl", 3)]
     assert order[9] == ("maddpg", 4) and len(order) == 12
+    # a second lane's seeds keep their own rotation
+    lane = peer_returns.planned(
+        peer_returns.argparse.Namespace(implementations=["maddpg", "agilerl", "benchmarl"], seeds=[2, 4])
+    )
+    assert lane == order[3:6] + order[9:12]
 
 
 @pytest.mark.slow

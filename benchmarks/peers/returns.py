@@ -159,8 +159,9 @@ def path_of(root: str, implementation: str, seed: int) -> str:
 
 def planned(args: argparse.Namespace) -> list[tuple[str, int]]:
     order = []
-    for k, seed in enumerate(args.seeds):
-        shift = k % len(args.implementations)
+    for seed in args.seeds:
+        # by the seed itself, not its place in --seeds: two lanes (--seeds 1 3 5, --seeds 2 4) keep the order
+        shift = (seed - 1) % len(args.implementations)
         order += [(name, seed) for name in args.implementations[shift:] + args.implementations[:shift]]
     return order
 
