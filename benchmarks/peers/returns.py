@@ -351,24 +351,28 @@ def plot(rows: list[dict], results: str) -> None:
 
     with open(os.path.join(results, "peers_curves.csv"), newline="") as f:
         curves = list(csv.DictReader(f))
-    figure, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    for name in IMPLEMENTATIONS:
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for color, name in zip(("tab:blue", "tab:orange", "tab:green"), IMPLEMENTATIONS):
         mine = [row for row in curves if row["implementation"] == name]
         if not mine:
             continue
-        seeds = sorted({row["seed"] for row in mine})
+        seeds = sorted({row["seed"] for row in mine}, key=int)
         episodes = sorted({int(row["episode"]) for row in mine})
         mean = [sum(float(r["return_agent_mean_100"]) for r in mine if int(r["episode"]) == e) / len(seeds) for e in episodes]
         seconds = [sum(float(r["cpu_seconds"]) for r in mine if int(r["episode"]) == e) / len(seeds) for e in episodes]
-        label = f"{LABELS[name]} ({len(seeds)} seeds)"
-        axes[0].plot(episodes, mean, label=label)
-        axes[1].plot(seconds, mean, label=label)
+        axes[0].plot(episodes, mean, color=color, label=f"{LABELS[name]} (mean of {len(seeds)} seeds)")
+        axes[1].plot(seconds, mean, color=color, label=f"{LABELS[name]} (mean of {len(seeds)} seeds)")
+        for seed in seeds:  # each seed thin beside the mean: one diverging seed moves a mean of few
+            run = [r for r in mine if r["seed"] == seed]
+            returns = [float(r["return_agent_mean_100"]) for r in run]
+            axes[0].plot([int(r["episode"]) for r in run], returns, color=color, linewidth=0.6, alpha=0.35)
+            axes[1].plot([float(r["cpu_seconds"]) for r in run], returns, color=color, linewidth=0.6, alpha=0.35)
     axes[0].set_xlabel("episode")
-    axes[1].set_xlabel("training CPU seconds (mean over seeds, one thread; wall seconds x the run's CPU share)")
+    axes[1].set_xlabel("training CPU seconds (one thread: wall seconds x the run's CPU share)")
     for axis in axes:
-        axis.set_ylabel("return per agent, mean of 100 episodes, mean over seeds")
+        axis.set_ylabel("return per agent, mean of 100 episodes")
         axis.legend(fontsize=8)
-    figure.suptitle("simple_spread N=3, mpe2 reward: maddpg.py beside AgileRL and BenchMARL")
+    figure.suptitle("simple_spread N=3, mpe2 reward, 10000 episodes: maddpg.py beside AgileRL and BenchMARL (thin: each seed)")
     figure.tight_layout()
     figure.savefig(os.path.join(results, "peers_return.png"), dpi=110)
     print(f"wrote {results}/peers_return.png")
