@@ -286,18 +286,20 @@ def long_run_panels(
     rows: list[dict],
     experiment: str,
     title: str,
-    labels: tuple[tuple[str, str, str], ...] = (
+    labels: tuple[tuple[str, ...], ...] = (
         ("MADDPG", "MADDPG", COLORS["MADDPG"]),
         ("MADDPG-PS", "MADDPG-PS", COLORS["MADDPG-PS"]),
     ),
     scale: float = 3.0,
     ylabel: str = "shared reward / 3, last-1000-episode mean",
 ) -> None:
-    """A 60000-episode experiment on two axes: each (run label, legend, colour) of `labels`, the return
-    per agent (the curves' return over `scale`: the shared reward's team sum over its 3 agents) as a
-    1000-episode running mean (mean over seeds, 95% t band), against episodes and against training seconds."""
-    for run_label, label, color in labels:
-        series = gap_series(rows, experiment, run_label, scale)
+    """A 60000-episode experiment on two axes: each (run label, legend, colour[, experiment]) of `labels`,
+    the return per agent (the curves' return over `scale`: the shared reward's team sum over its 3 agents)
+    as a 1000-episode running mean (mean over seeds, 95% t band), against episodes and against training
+    seconds. A fourth element takes that series from another experiment (one that runs against this
+    experiment's MADDPG runs, as remedy_spread60k_team_optstate does)."""
+    for run_label, label, color, *other in labels:
+        series = gap_series(rows, other[0] if other else experiment, run_label, scale)
         if not series:
             continue
         episodes = next(iter(series.values()))[0]
@@ -315,14 +317,23 @@ def long_run_panels(
 
 
 def plot_default_60k(out_name: str = "spread60k_default.png") -> None:
-    """The default (both remedies) at the paper's budget and reward, beside its own MADDPG runs."""
+    """The paper's budget and reward: MADDPG-PS's default (I9, which sends the critics as they are
+    there: remedy_spread60k_team_optstate's runs) and the first rule's default (both remedies:
+    remedy_spread60k_team's), beside the MADDPG runs both were compared with."""
     rows = read_csv("curves.csv")
     if not all(gap_series(rows, "remedy_spread60k_team", label, 3.0) for label in ("MADDPG", "MADDPG-PS")):
         print(f"skip {out_name}: no remedy_spread60k_team curves in curves.csv")
         return
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
-    long_run_panels(axes, rows, "remedy_spread60k_team", "navigation N=3, the original's shared reward")
-    fig.suptitle("MADDPG-PS's default (both remedies) at the paper's 60000 episodes, beside its own MADDPG runs", fontsize=11)
+    labels = (
+        ("MADDPG", "MADDPG", COLORS["MADDPG"]),
+        ("MADDPG-PS", "MADDPG-PS, the default (I9: critics as sent here)", "tab:red", "remedy_spread60k_team_optstate"),
+        ("MADDPG-PS", "MADDPG-PS, the first rule's default (critics re-slotted)", COLORS["MADDPG-PS"]),
+    )
+    long_run_panels(axes, rows, "remedy_spread60k_team", "navigation N=3, the original's shared reward", labels)
+    # the I9 runs came a day after the other two, under other load: their seconds are not comparable
+    axes[1].set_title("by seconds: the red runs ran a day later, under other load (no time ratio)", fontsize=10)
+    fig.suptitle("MADDPG-PS at the paper's 60000 episodes and shared reward, beside its own MADDPG runs", fontsize=11)
     fig.tight_layout()
     out = os.path.join(RESULTS, out_name)
     fig.savefig(out, dpi=110)
