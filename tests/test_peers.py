@@ -100,6 +100,9 @@ def test_benchmarl_run_records_every_episode_and_evaluates_on_the_projects_env(t
     assert result["return_seconds"] == sorted(result["return_seconds"]) and result["seconds"] > 0
     assert result["final_return_agent"] == pytest.approx(np.mean(result["returns"]))
     assert result["settings"]["share_policy_params"] is False and result["settings"]["off_policy_train_batch_size"] == 64
+    # BenchMARL learns after every batch of 100 frames, the random-action ones included: 10 steps, the first
+    # at frame 100, not after --learning-starts 200 (benchmarks/peers/README.md, "How BenchMARL's MADDPG differs")
+    assert (result["learn_steps"], result["first_learn_at_frame"]) == (10, 100)
     evaluation = result["evaluation"]
     assert evaluation["episodes"] == 3 and set(evaluation["task_metrics"]) == {
         "collisions_per_episode",

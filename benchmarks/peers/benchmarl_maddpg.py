@@ -10,11 +10,16 @@ What it runs is BenchMARL 1.5.2's own `Experiment` with `MaddpgConfig` on `Petti
 (TorchRL's PettingZooEnv over mpe2's `parallel_env`, continuous actions), one env, no evaluation
 during training, no logger. The settings are maddpg.py's defaults where BenchMARL has them: N=3,
 25 steps, gamma 0.95, Adam lr 1e-2, soft target updates with tau 0.01, gradient clipping at 0.5,
-one learning step (a batch of 1024) every 100 env steps once 25600 transitions are stored, a 1e6
-buffer, 64-64 ReLU networks, one actor and one critic per agent (no parameter sharing), one torch
-thread, CPU. Where it cannot match (benchmarks/peers/README.md, "How BenchMARL's MADDPG differs"),
-it runs BenchMARL's own way: continuous tanh actions with Gaussian exploration annealed over the
-first third of the frames, no target actor, one minibatch for all agents, a global gradient norm.
+one learning step (a batch of 1024) every 100 env steps, random actions for the first 25600
+transitions, a 1e6 buffer, 64-64 ReLU networks, one actor and one critic per agent (no parameter
+sharing), one torch thread, CPU. Where it cannot match (benchmarks/peers/README.md, "How BenchMARL's
+MADDPG differs"), it runs BenchMARL's own way: continuous tanh actions with Gaussian exploration
+annealed over the first third of the frames, no target actor, one minibatch for all agents, a global
+gradient norm, and learning from the first batch of 100 transitions: `off_policy_init_random_frames`
+makes TorchRL's collector act at random for those frames but does not hold back the learning steps
+(BenchMARL 1.5.2's `_collection_loop` trains after every batch), so a 10000-episode run makes 2500
+learning steps, 255 of them before 25600 transitions are stored, where maddpg.py makes 2245. The JSON says where
+its first learning step came and how many there were (`first_learn_at_frame`, `learn_steps`).
 
 mpe2 under BenchMARL: TorchRL's PettingZooEnv imports `pettingzoo.mpe` and catches only
 ModuleNotFoundError, while pettingzoo 1.27's `pettingzoo.mpe` raises a plain ImportError (the MPE
@@ -55,13 +60,18 @@ from benchmarl.experiment.callback import Callback  # noqa: E402 (after the alia
 
 
 class EpisodeReturns(Callback):
-    """Each finished episode's return, mean over agents, and the seconds since training began."""
+    """Each finished episode's return, mean over agents, and the seconds since training began; and
+    the frames collected at each learning step (one per group and optimizer step)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.returns: list[float] = []
         self.seconds: list[float] = []
+        self.learn_frames: list[int] = []
         self.started = time.perf_counter()
+
+    def on_train_step(self, batch, group: str) -> None:
+        self.learn_frames.append(int(self.experiment.total_frames))
 
     def on_batch_collected(self, batch) -> None:
         done = batch.get(("next", "agent", "done"))  # [envs, frames, agents, 1]: every agent's episode ends together
@@ -163,6 +173,8 @@ def run(args: argparse.Namespace) -> dict:
         "seed": args.seed,
         "episodes": len(recorder.returns),
         "final_return_agent": sum(last) / max(len(last), 1),
+        "learn_steps": len(recorder.learn_frames),
+        "first_learn_at_frame": recorder.learn_frames[0] if recorder.learn_frames else None,
         "seconds": seconds,
         "seconds_per_1000_episodes": 1000 * seconds / max(len(recorder.returns), 1),
         "evaluation": evaluation,
@@ -180,7 +192,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--n-agents", type=int, default=3)
     parser.add_argument("--max-cycles", type=int, default=25)
-    parser.add_argument("--learning-starts", type=int, default=25600, help="transitions stored before learning")
+    parser.add_argument(
+        "--learning-starts",
+        type=int,
+        default=25600,
+        help="transitions collected with random actions (BenchMARL learns from the first batch all the same)",
+    )
     parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--lr", type=float, default=1e-2)
     parser.add_argument("--gamma", type=float, default=0.95)
