@@ -128,6 +128,51 @@ def test_missing_agilerl_python_is_one_line(tmp_path):
     )
 
 
+@pytest.mark.unit
+def test_benchmarl_window_counts_the_batches_handed_over_inside_it():
+    # 4 batches of 4 episodes; the warm-up is the first 8 episodes (2 batches), the window the next 8
+    result = {
+        "return_seconds": [1.0] * 4 + [2.0] * 4 + [4.0] * 4 + [7.0] * 4,
+        "batch_seconds": [1.0, 2.0, 4.0, 7.0],
+        "train_end_seconds": [1.5, 2.25, 4.5, 7.5],
+    }
+    window = compare.benchmarl_window(result, 8, 16)
+    # from the end of episode 8 (2.0 s) to the end of episode 16 (7.0 s); the batches handed over at
+    # 2.0 and 4.0 learn inside it (0.25 + 0.5 s), the last one's learning comes after its end
+    assert window == {"wall_seconds": 5.0, "learn_seconds": 0.75, "learn_calls": 2}
+    with pytest.raises(ValueError, match="recorded 16 episodes, expected 20"):
+        compare.benchmarl_window(result, 8, 20)
+
+
+@pytest.mark.unit
+def test_missing_benchmarl_python_and_a_window_off_the_batches_are_one_line(tmp_path):
+    missing = str(tmp_path / "no-venv" / "bin" / "python")
+    script = os.path.join(ROOT, "benchmarks", "peers", "compare.py")
+    out = subprocess.run(
+        [sys.executable, script, "--kinds", "benchmarl"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "BENCHMARL_PYTHON": missing},
+    )
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr == (
+        f"error: no BenchMARL python at {missing} (--benchmarl-python or BENCHMARL_PYTHON; "
+        "benchmarks/peers/README.md makes the venv)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, script, "--kinds", "benchmarl", "--benchmarl-python", sys.executable, "--episodes", "3"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr.splitlines()[-1] == (
+        "compare.py: error: benchmarl times whole batches of 100 frames: --warmup-episodes and "
+        "--warmup-episodes + --episodes, times --max-cycles, must be multiples of 100"
+    )
+
+
 import returns as peer_returns  # noqa: E402
 
 

@@ -60,18 +60,26 @@ from benchmarl.experiment.callback import Callback  # noqa: E402 (after the alia
 
 
 class EpisodeReturns(Callback):
-    """Each finished episode's return, mean over agents, and the seconds since training began; and
-    the frames collected at each learning step (one per group and optimizer step)."""
+    """Each finished episode's return, mean over agents, and the seconds since training began; the
+    frames collected at each learning step (one per group and optimizer step); and per collected
+    batch, the seconds when it was handed over and when its training ended (simple_spread has one
+    group, "agent", so one of each per batch): the second minus the first is the batch's learning,
+    with its write to the replay buffer."""
 
     def __init__(self) -> None:
         super().__init__()
         self.returns: list[float] = []
         self.seconds: list[float] = []
         self.learn_frames: list[int] = []
+        self.batch_seconds: list[float] = []
+        self.train_end_seconds: list[float] = []
         self.started = time.perf_counter()
 
     def on_train_step(self, batch, group: str) -> None:
         self.learn_frames.append(int(self.experiment.total_frames))
+
+    def on_train_end(self, training_td, group: str) -> None:
+        self.train_end_seconds.append(time.perf_counter() - self.started)
 
     def on_batch_collected(self, batch) -> None:
         done = batch.get(("next", "agent", "done"))  # [envs, frames, agents, 1]: every agent's episode ends together
@@ -79,6 +87,7 @@ class EpisodeReturns(Callback):
         done = done.reshape(-1, agents)[:, 0]
         episode_reward = batch.get(("next", "agent", "episode_reward")).reshape(-1, agents)
         now = time.perf_counter() - self.started
+        self.batch_seconds.append(now)
         for row in done.nonzero().flatten().tolist():
             self.returns.append(float(episode_reward[row].mean()))
             self.seconds.append(now)
@@ -180,6 +189,8 @@ def run(args: argparse.Namespace) -> dict:
         "evaluation": evaluation,
         "returns": recorder.returns,
         "return_seconds": recorder.seconds,
+        "batch_seconds": recorder.batch_seconds,
+        "train_end_seconds": recorder.train_end_seconds,
         "settings": {**settings, "n_agents": args.n_agents, "max_cycles": args.max_cycles, "hidden": args.hidden},
         "versions": versions(),
         "command": sys.argv,

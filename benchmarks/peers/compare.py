@@ -1,10 +1,11 @@
-"""maddpg.py against AgileRL's MADDPG and the env floor, in alternating rounds.
+"""maddpg.py against AgileRL's and BenchMARL's MADDPG and the env floor, in alternating rounds.
 
-Two Pythons: this driver, the env floor and maddpg.py run with the project's Python
+Three Pythons: this driver, the env floor and maddpg.py run with the project's Python
 (`--project-python`, default: the one running this script); AgileRL runs with its own virtual
 environment's Python (`--agilerl-python`, default $AGILERL_PYTHON, else .venv-agilerl/bin/python in
 this checkout; see benchmarks/peers/README.md for installing it), because agilerl 2.58 needs
-pettingzoo<1.27.
+pettingzoo<1.27; BenchMARL with its own (`--benchmarl-python`, default $BENCHMARL_PYTHON, else
+.venv-benchmarl/bin/python), because it brings TorchRL, tensordict and hydra.
 
     python benchmarks/peers/compare.py --rounds 3 --episodes 1000
 
@@ -17,7 +18,12 @@ order that alternates between rounds:
            clock at each episode's end (returns.csv);
   agilerl  benchmarks/peers/agilerl_maddpg.py, the same settings and the same window;
   agilerl_grouped (optional, --kinds) the same with AgileRL's default grouping of agent_0..agent_N-1
-           into one shared actor and critic.
+           into one shared actor and critic;
+  benchmarl (optional, --kinds) benchmarks/peers/benchmarl_maddpg.py for the same episodes, timed in
+           the same window from its per-episode clock (an episode's time is its batch's: 100 frames,
+           4 episodes). Its env is mpe2's parallel_env through TorchRL's PettingZooEnv whatever
+           --env-backend says, and it learns in the warm-up too (benchmarks/peers/README.md), so its
+           window also holds 250 learning steps per 1000 episodes.
 The warm-up is the 1024 episodes (25600 transitions) before learning starts, so in both windows
 learning runs all the way: 250 policy evolutions / learn calls per 1000 episodes (maddpg.py's first
 evolution, at the warm-up's last step, is outside its window; AgileRL's first is at the window's
@@ -27,7 +33,8 @@ them); the numbers here are per 1000 learning episodes in both programs.
 
 Ratios are taken within a round; the report gives their median and range over the rounds
 (benchmarks/timing.py's protocol and summary, {"median", "low", "high"}).
-Writes benchmarks/peers/results/agilerl_<tag>.json and prints a table.
+Writes benchmarks/peers/results/<peers>_<tag>.json (agilerl_, benchmarl_ or peers_ for both) and
+prints a table.
 """
 
 from __future__ import annotations
@@ -46,9 +53,12 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 from timing import alternating_rounds, machine_stamp, median_range, one_thread_env, package_version, ratios  # noqa: E402
 
-KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped")
-# the AgileRL venv's python: $AGILERL_PYTHON, else the venv benchmarks/peers/README.md makes in the checkout
+KINDS = ("floor", "maddpg", "agilerl", "agilerl_grouped", "benchmarl")
+# the peers' venvs' pythons: $AGILERL_PYTHON / $BENCHMARL_PYTHON, else the venvs benchmarks/peers/README.md
+# makes in the checkout
 AGILERL_PYTHON = os.environ.get("AGILERL_PYTHON") or os.path.join(ROOT, ".venv-agilerl", "bin", "python")
+BENCHMARL_PYTHON = os.environ.get("BENCHMARL_PYTHON") or os.path.join(ROOT, ".venv-benchmarl", "bin", "python")
+BENCHMARL_FRAMES_PER_BATCH = 100  # benchmarl_maddpg.py's --learn-step default: frames per collected batch
 
 
 def run_floor(args: argparse.Namespace) -> dict:
@@ -155,6 +165,51 @@ def run_agilerl(args: argparse.Namespace, grouped: bool) -> dict:
     return result
 
 
+def benchmarl_window(result: dict, warmup_episodes: int, total_episodes: int) -> dict:
+    """The window's seconds and learning from benchmarl_maddpg.py's JSON: from the end of episode
+    `warmup_episodes` to the end of episode `total_episodes` on its clock, and the learning (with the
+    buffer write) of the batches handed over in that span, each from its hand-over to its training's end."""
+    seconds = result["return_seconds"]
+    if len(seconds) != total_episodes:
+        raise ValueError(f"BenchMARL recorded {len(seconds)} episodes, expected {total_episodes}")
+    start = seconds[warmup_episodes - 1] if warmup_episodes else 0.0
+    end = seconds[total_episodes - 1]
+    spans = [
+        (handed, ended) for handed, ended in zip(result["batch_seconds"], result["train_end_seconds"]) if start <= handed < end
+    ]
+    return {
+        "wall_seconds": end - start,
+        "learn_seconds": sum(ended - handed for handed, ended in spans),
+        "learn_calls": len(spans),
+    }
+
+
+def run_benchmarl(args: argparse.Namespace) -> dict:
+    total = args.warmup_episodes + args.episodes
+    with tempfile.TemporaryDirectory() as work_dir:
+        command = [
+            args.benchmarl_python,
+            os.path.join(HERE, "benchmarl_maddpg.py"),
+            *("--episodes", str(total), "--seed", str(args.seed), "--n-agents", str(args.n_agents)),
+            *("--max-cycles", str(args.max_cycles), "--learning-starts", str(args.learning_starts)),
+            *("--eval-episodes", "1", "--torch-threads", "1", "--work-dir", work_dir),
+        ]
+        out = subprocess.run(command, check=True, capture_output=True, text=True, env=one_thread_env())
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    window = benchmarl_window(result, args.warmup_episodes, total)
+    return {
+        **window,
+        "seconds_per_1000_episodes": window["wall_seconds"] / args.episodes * 1000,
+        "learn_s_per_1000_episodes": window["learn_seconds"] / args.episodes * 1000,
+        "whole_run_wall_seconds": result["seconds"],
+        "learn_steps_whole_run": result["learn_steps"],
+        "first_learn_at_frame": result["first_learn_at_frame"],
+        "env": "mpe2 parallel_env through TorchRL's PettingZooEnv",
+        "versions": result["versions"],
+        "settings": result["settings"],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="simple_spread")
@@ -184,7 +239,15 @@ def main() -> None:
         help="the AgileRL venv's python (benchmarks/peers/requirements.txt; default: $AGILERL_PYTHON, "
         "else .venv-agilerl/bin/python in this checkout)",
     )
-    parser.add_argument("--tag", default=None, help="results file: benchmarks/peers/results/agilerl_<tag>.json")
+    parser.add_argument(
+        "--benchmarl-python",
+        default=BENCHMARL_PYTHON,
+        help="the BenchMARL venv's python (benchmarks/peers/requirements-benchmarl.txt; default: "
+        "$BENCHMARL_PYTHON, else .venv-benchmarl/bin/python in this checkout)",
+    )
+    parser.add_argument(
+        "--tag", default=None, help="results file: benchmarks/peers/results/<agilerl|benchmarl|peers>_<tag>.json"
+    )
     args = parser.parse_args()
     if args.env != "simple_spread":
         parser.error("only simple_spread is wired here (its --n-agents)")
@@ -197,6 +260,21 @@ def main() -> None:
             file=sys.stderr,
         )
         sys.exit(2)
+    if "benchmarl" in args.kinds and not os.path.exists(args.benchmarl_python):
+        print(
+            f"error: no BenchMARL python at {args.benchmarl_python} (--benchmarl-python or BENCHMARL_PYTHON; "
+            "benchmarks/peers/README.md makes the venv)",
+            file=sys.stderr,
+        )
+        sys.exit(2)
+    if "benchmarl" in args.kinds and any(
+        episodes * args.max_cycles % BENCHMARL_FRAMES_PER_BATCH
+        for episodes in (args.warmup_episodes, args.warmup_episodes + args.episodes)
+    ):
+        parser.error(
+            f"benchmarl times whole batches of {BENCHMARL_FRAMES_PER_BATCH} frames: --warmup-episodes and "
+            f"--warmup-episodes + --episodes, times --max-cycles, must be multiples of {BENCHMARL_FRAMES_PER_BATCH}"
+        )
 
     rows = []
     started = time.strftime("%Y-%m-%d %H:%M:%S")
@@ -207,6 +285,8 @@ def main() -> None:
                 result = run_floor(args)
             elif kind == "maddpg":
                 result = run_maddpg(args)
+            elif kind == "benchmarl":
+                result = run_benchmarl(args)
             else:
                 result = run_agilerl(args, grouped=kind == "agilerl_grouped")
             rows.append({"round": round_index, "kind": kind, "loadavg_1min_before": load_before, **result})
@@ -240,6 +320,7 @@ def main() -> None:
     summary["ratios_within_round"] = within
 
     agilerl_rows = [row for row in rows if row["kind"].startswith("agilerl")]
+    benchmarl_rows = [row for row in rows if row["kind"] == "benchmarl"]
     report = {
         "command": " ".join(["python", "benchmarks/peers/compare.py", *sys.argv[1:]]),
         "machine": machine_stamp(),
@@ -248,6 +329,7 @@ def main() -> None:
         "versions": {
             "project": {package: package_version(package) for package in ("torch", "mpe2", "pettingzoo", "numpy")},
             "agilerl_venv": agilerl_rows[0]["versions"] if agilerl_rows else None,
+            "benchmarl_venv": benchmarl_rows[0]["versions"] if benchmarl_rows else None,
         },
         "settings": {
             "env": args.env,
@@ -261,13 +343,16 @@ def main() -> None:
             "rounds": args.rounds,
             "kinds": args.kinds,
             "agilerl": agilerl_rows[0]["settings"] if agilerl_rows else None,
+            "benchmarl": benchmarl_rows[0]["settings"] if benchmarl_rows else None,
         },
         "summary": summary,
         "runs": rows,
     }
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     tag = args.tag or f"{args.env}_n{args.n_agents}_{args.env_backend}"
-    path = os.path.join(HERE, "results", f"agilerl_{tag}.json")
+    peers = {"agilerl" if kind.startswith("agilerl") else kind for kind in args.kinds} & {"agilerl", "benchmarl"}
+    prefix = peers.pop() if len(peers) == 1 else "peers"
+    path = os.path.join(HERE, "results", f"{prefix}_{tag}.json")
     with open(path, "w") as f:
         json.dump(report, f, indent=2)
 
