@@ -989,8 +989,10 @@ def train(args: Args, checkpoint: Optional[dict[str, Any]]) -> None:
         + "".join(
             f" ({c}: critics {class_critic_slots(args.critic_slots, args.env, args.reward, c)}, I9)"
             for c in sharing_classes
-            if args.critic_slots == "auto" and any(net.endswith("critic") for net in args.share_nets)
+            if args.critic_slots == "auto" and any(net.endswith("critic") for net in args.share_nets) and len(classes[c]) > 1
         )
+        # a class of one has nobody to share with: it trains as in maddpg.py
+        + "".join(f" ({c}: one agent, nothing to share)" for c in sharing_classes if len(classes[c]) == 1)
         + f"; {args.total_episodes} episodes; run directory {run.run_dir}",
         flush=True,
     )

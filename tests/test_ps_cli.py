@@ -225,7 +225,8 @@ def test_resume_takes_flags_that_mean_the_checkpoints_values(tmp_path):
     [
         (["--env", "simple_spread"], {"agent": "aligned"}),  # the card's scenario: own collisions
         (["--env", "simple_spread", "--reward", "team"], {"agent": "sender"}),  # one sum for all
-        (["--env", "simple_tag"], {"adversary": "sender", "agent": "aligned"}),  # +10 to every predator per touch
+        # +10 to every predator per touch; the one prey has nobody to share with
+        (["--env", "simple_tag"], {"adversary": "sender", "agent": "aligned"}),
     ],
 )
 def test_default_run_sends_critics_as_the_reward_decides(env_args, slots, tmp_path):
@@ -233,8 +234,12 @@ def test_default_run_sends_critics_as_the_reward_decides(env_args, slots, tmp_pa
     class from the scenario's reward, says so at the start, and records it in the summary."""
     result = run("maddpg_ps.py", *env_args, *SHORT, output_dir=tmp_path)
     assert result.returncode == 0, result.stderr
-    sharing = summary_of(only_run_dir(tmp_path))["sharing"]
+    summary = summary_of(only_run_dir(tmp_path))
+    sharing = summary["sharing"]
     assert sharing["critic_slots"] == "auto"
     assert {c: sharing["critic_slots_per_class"][c] for c in slots} == slots
     for c, decided in slots.items():
-        assert f"{c}: critics {decided}, I9" in result.stdout
+        if c not in summary["shares"]:  # a class of one: the summary keeps I9's decision, the line says why it is moot
+            assert f"({c}: one agent, nothing to share)" in result.stdout and f"{c}: critics" not in result.stdout
+        else:
+            assert f"{c}: critics {decided}, I9" in result.stdout
