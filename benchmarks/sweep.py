@@ -526,6 +526,17 @@ def wait_passing_stop(process: subprocess.Popen) -> tuple[int, BaseException | N
             stop = stop or error
 
 
+def say(line: str) -> None:
+    """The local driver's progress line. Where its reader has gone (`| tee` stopped by the same Ctrl-C,
+    `| head`, a closed terminal) the line is dropped and so are the later ones (stdout goes to
+    /dev/null): a lost reader must neither stop the sweep nor end its loop, which would leave the
+    runs going on with nobody to stop them or count them."""
+    try:
+        print(line, flush=True)
+    except OSError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     """The local backend: `--jobs` runs at a time. Ctrl-C, SIGTERM or SIGHUP to the driver (from a
     terminal, `kill`, `timeout`, a process manager) stop the sweep: each running run gets one SIGINT,
@@ -533,8 +544,8 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
     they have; the same command continues them. A second signal kills the runs at once. Exit status
     1 when a run failed or another process holds one (a second sweep on the same folder)."""
     todo, counts = plan(selected, collected_ids() if args.skip_collected else set())
-    print(f"{counts}, {args.jobs} at a time", flush=True)
-    print(todo_estimate(todo), flush=True)
+    say(f"{counts}, {args.jobs} at a time")
+    say(todo_estimate(todo))
     signals: list[int] = []
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -554,31 +565,28 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
                 run, code, seconds = future.result()
             except SweepError as error:
                 failed.append(str(error))
-                print(f"[{ended}/{len(todo)}] failed: {error}", flush=True)
+                say(f"[{ended}/{len(todo)}] failed: {error}")
                 continue
             if code is None:
                 elsewhere.append(run.run_id)
-                print(
+                say(
                     f"[{ended}/{len(todo)}] {run.run_id}: another process runs it (a second sweep on this folder?); "
-                    "not started again",
-                    flush=True,
+                    "not started again"
                 )
                 continue
             state = status_or_failed(run)
             if state != "finished":
                 failed.append(run.run_id)
             why = f": {last_log_line(run)}" if state != "finished" else ""
-            print(
+            say(
                 f"[{ended}/{len(todo)}] {run.run_id}: {state} (exit {code}) in {seconds / 60:.1f} min{why}; "
-                f"about {left / 60:.0f} min left",
-                flush=True,
+                f"about {left / 60:.0f} min left"
             )
     except KeyboardInterrupt:
         signum = signals[0] if signals else signal.SIGINT
-        print(
+        say(
             f"{signal.Signals(signum).name}: stopping: each running run checkpoints and stops, and no other starts; "
-            "the same command continues them (again: stop them at once)",
-            flush=True,
+            "the same command continues them (again: stop them at once)"
         )
         with LIVE_LOCK:
             STOPPING.set()
@@ -594,15 +602,14 @@ def cmd_run(args: argparse.Namespace, selected: list[Run]) -> None:
             pool.shutdown(wait=True)
         sys.exit(128 + signum)
     pool.shutdown()
-    print(
+    say(
         f"{ended - len(failed) - len(elsewhere)} finished, {len(failed)} failed"
         + (f", {len(elsewhere)} run by another process" if elsewhere else "")
         + (
             f" (`list` says why; the same command runs the failed ones again; their logs: {SWEEP_DIR}/<run id>.log)"
             if failed
             else ""
-        ),
-        flush=True,
+        )
     )
     if failed or elsewhere:
         sys.exit(1)

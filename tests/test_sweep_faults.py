@@ -1,5 +1,5 @@
-"""The local sweep under faults: a signal to the driver, a killed driver, a failed run, two sweeps
-on one folder, damaged results, events repeated by a resume, a folder that cannot be renamed,
+"""The local sweep under faults: a signal to the driver (with the reader of its output gone too),
+a killed driver, a failed run, two sweeps on one folder, damaged results, events repeated by a resume, a folder that cannot be renamed,
 `list | head`. Each test failed before its fix."""
 
 import csv
@@ -92,6 +92,28 @@ def test_a_signal_to_the_driver_stops_its_runs_with_checkpoints(signum, tmp_path
         assert summary["status"] == "interrupted" and summary["episodes"] < 1200
     listing = sweep(tmp_path, "list", *LONG)
     assert listing.stdout.count("resumable") == 2
+
+
+def test_a_signal_stops_the_sweep_when_the_reader_of_its_output_has_gone(tmp_path):
+    """`sweep.py run ... | tee sweep.log` and Ctrl-C: the terminal's SIGINT ends tee as well, so the
+    driver's "stopping" line meets a closed pipe. Before, the BrokenPipeError left the loop before the
+    runs were told, the driver exited 0 and its pool went on starting runs unseen."""
+    driver = start(tmp_path, "run", *LONG, "--jobs", "2")
+    try:
+        pids = wait_for_episodes(tmp_path, 1200)
+        driver.stdout.close()  # the reader has gone
+        began = time.time()
+        driver.send_signal(signal.SIGINT)
+        driver.wait(timeout=60)
+        assert driver.returncode == 130
+        assert time.time() - began < 30
+        assert "Traceback" not in driver.stderr.read()
+        assert not any(alive(pid) for pid in pids)
+        for summary in summaries(tmp_path, 1200):
+            assert summary["status"] == "interrupted" and summary["episodes"] < 1200
+    finally:
+        driver.kill()
+        driver.wait(timeout=30)
 
 
 def test_a_killed_driver_takes_its_runs_down_and_the_same_command_resumes_them(tmp_path):
