@@ -2140,10 +2140,12 @@ class StopRequest:
         self.at_once = False
         for signum in STOP_SIGNALS:
             signal.signal(signum, self.request)
+        # the lines may go to a reader that is gone before the run ends: a closed terminal (SIGHUP), or
+        # a pipe that the same Ctrl-C ended (`| tee train.log`); the run must still checkpoint
+        if not isinstance(sys.stdout, QuietStream):
+            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
 
     def request(self, signum: int, frame: Any) -> None:
-        if signum == getattr(signal, "SIGHUP", None) and not isinstance(sys.stdout, QuietStream):
-            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
         if self.signals:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
@@ -2154,8 +2156,9 @@ class StopRequest:
 
 
 class QuietStream:
-    """sys.stdout or sys.stderr after SIGHUP: the terminal may be gone, so a print that fails (EIO, EPIPE)
-    is dropped, and the run still writes its checkpoint and summary."""
+    """sys.stdout or sys.stderr while a run trains: its reader may be gone (a closed terminal: EIO; a
+    pipe's reader: EPIPE), so a print that fails is dropped, and the run still writes its checkpoint
+    and summary."""
 
     def __init__(self, stream: Any) -> None:
         self.stream = stream

@@ -376,6 +376,33 @@ def test_a_kill_during_the_final_evaluation_keeps_returns_and_summary(tmp_path):
     assert summary_of(run_dir)["status"] == "finished" and os.path.exists(os.path.join(run_dir, "returns.csv"))
 
 
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ctrl_c_through_tee_stops_with_checkpoint_and_summary(script, tmp_path):
+    """`python maddpg_ps.py ... | tee train.log` and Ctrl-C: the same Ctrl-C ends tee, so the run's
+    next lines meet a closed pipe. Before, the BrokenPipeError of the next progress line ended the run
+    with a traceback, no checkpoint and no summary."""
+    command = [sys.executable, os.path.join(ROOT, script), *SHORT, "--total-episodes", "100000", "--print-every", "2"]
+    process = subprocess.Popen(
+        [*command, "--output-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV
+    )
+    try:
+        for line in process.stdout:
+            if line.startswith("episode 20/"):
+                break
+        process.stdout.close()  # tee has gone
+        time.sleep(1.0)  # progress lines into the closed pipe
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=60) == 128 + signal.SIGINT
+        assert "Traceback" not in process.stderr.read()
+        run_dir = only_run_dir(tmp_path)
+        summary = summary_of(run_dir)
+        assert summary["status"] == "interrupted" and 20 <= summary["episodes"] < 100000
+        assert torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)["episode"] == summary["episodes"]
+    finally:
+        process.kill()
+        process.wait(timeout=30)
+
+
 def test_sighup_stops_like_sigterm_even_without_a_terminal(tmp_path):
     # the terminal is gone: every print after the signal's fails
     process, lines = started(
