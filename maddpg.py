@@ -1355,6 +1355,8 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
         torch.device("cpu"),
     ).networks()
     load_networks(networks, None, checkpoint)
+    # its lines may go to a reader that stops early (`| head -1`): evaluation.json is written all the same
+    sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
     print(
         f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} episodes",
         flush=True,
@@ -1866,4 +1868,8 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    try:
+        main(tyro.cli(Args))
+    except BrokenPipeError:  # `--evaluate ... | head -1`: the reader has gone, which is no error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)

@@ -3,13 +3,16 @@ evaluation, determinism, and every kind of bad input."""
 
 import json
 import os
+import shlex
 import shutil
+import subprocess
+import sys
 import zipfile
 
 import pytest
 import torch
 
-from helpers import ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
+from helpers import ENV, ROOT, SCRIPTS, SHORT, only_run_dir, run, run_in_process, scalar_tags, summary_of
 
 pytestmark = pytest.mark.slow
 SUMMARY_KEYS = {
@@ -111,6 +114,22 @@ def test_evaluate_command_prints_returns_and_metrics(trained, tmp_path):
         evaluation = json.load(f)
     assert evaluation["episodes"] == 3 and "no Gumbel noise" in evaluation["action"]
     assert os.path.getsize(os.path.join(run_dir, "videos", "evaluation.gif")) > 1000
+
+
+def test_evaluate_into_head_writes_its_result_without_a_traceback(trained):
+    """`--evaluate ... | head -1`: the reader goes after the first line. Before, the next print raised
+    BrokenPipeError: a traceback, exit 1, and no evaluation.json."""
+    script, run_dir, _ = trained
+    result_path = os.path.join(run_dir, "evaluation.json")
+    if os.path.exists(result_path):
+        os.remove(result_path)
+    command = f"{shlex.quote(sys.executable)} {shlex.quote(os.path.join(ROOT, script))} --evaluate "
+    command += f"{shlex.quote(os.path.join(run_dir, 'checkpoint.pt'))} --eval-episodes 3 | head -1; exit ${{PIPESTATUS[0]}}"
+    result = subprocess.run(["bash", "-c", command], capture_output=True, text=True, env=ENV, timeout=120)
+    assert result.returncode == 0 and result.stdout.startswith("evaluating "), result.stderr
+    assert "Traceback" not in result.stderr and result.stdout.count("\n") == 1
+    with open(result_path) as f:
+        assert json.load(f)["episodes"] == 3
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
