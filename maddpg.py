@@ -1355,8 +1355,7 @@ def evaluate_checkpoint(args: Args, checkpoint: dict[str, Any]) -> None:
         torch.device("cpu"),
     ).networks()
     load_networks(networks, None, checkpoint)
-    # its lines may go to a reader that stops early (`| head -1`): evaluation.json is written all the same
-    sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
+    quiet_output()  # its lines may go to a reader that stops early (`| head -1`): evaluation.json is written all the same
     print(
         f"evaluating {args.evaluate} (its agents after episode {checkpoint['episode']}) over {args.eval_episodes} episodes",
         flush=True,
@@ -1717,8 +1716,7 @@ class StopRequest:
             signal.signal(signum, self.request)
         # the lines may go to a reader that is gone before the run ends: a closed terminal (SIGHUP), or
         # a pipe that the same Ctrl-C ended (`| tee train.log`); the run must still checkpoint
-        if not isinstance(sys.stdout, QuietStream):
-            sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
+        quiet_output()
 
     def request(self, signum: int, frame: Any) -> None:
         if self.signals:
@@ -1749,6 +1747,12 @@ class QuietStream:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.stream, name)
+
+
+def quiet_output() -> None:
+    """From here on, sys.stdout and sys.stderr drop a print whose reader has gone (QuietStream)."""
+    if not isinstance(sys.stdout, QuietStream):
+        sys.stdout, sys.stderr = QuietStream(sys.stdout), QuietStream(sys.stderr)
 
 
 def finish_run(run: Run, stop: StopRequest, specs: list[mpe_utils.AgentSpec], id_features: Optional[list[np.ndarray]]) -> None:
@@ -1870,6 +1874,6 @@ def main(args: Args) -> None:
 if __name__ == "__main__":
     try:
         main(tyro.cli(Args))
-    except BrokenPipeError:  # `--evaluate ... | head -1`: the reader has gone, which is no error of ours
+    except BrokenPipeError:  # `--help | head -1`: the reader has gone, which is no error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         sys.exit(0)

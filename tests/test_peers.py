@@ -112,18 +112,19 @@ def test_benchmarl_run_records_every_episode_and_evaluates_on_the_projects_env(t
 
 
 @pytest.mark.unit
-def test_missing_agilerl_python_is_one_line(tmp_path):
+@pytest.mark.parametrize("peer, name", [("agilerl", "AgileRL"), ("benchmarl", "BenchMARL")])
+def test_a_missing_peer_python_is_one_line(peer, name, tmp_path):
     missing = str(tmp_path / "no-venv" / "bin" / "python")
     out = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", "agilerl"],
+        [sys.executable, os.path.join(ROOT, "benchmarks", "peers", "compare.py"), "--kinds", peer],
         capture_output=True,
         text=True,
         timeout=60,
-        env={**os.environ, "AGILERL_PYTHON": missing},
+        env={**os.environ, f"{peer.upper()}_PYTHON": missing},
     )
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr == (
-        f"error: no AgileRL python at {missing} (--agilerl-python or AGILERL_PYTHON; "
+        f"error: no {name} python at {missing} (--{peer}-python or {peer.upper()}_PYTHON; "
         "benchmarks/peers/README.md makes the venv)\n"
     )
 
@@ -145,21 +146,8 @@ def test_benchmarl_window_counts_the_batches_handed_over_inside_it():
 
 
 @pytest.mark.unit
-def test_missing_benchmarl_python_and_a_window_off_the_batches_are_one_line(tmp_path):
-    missing = str(tmp_path / "no-venv" / "bin" / "python")
+def test_a_benchmarl_window_off_its_batches_is_one_line():
     script = os.path.join(ROOT, "benchmarks", "peers", "compare.py")
-    out = subprocess.run(
-        [sys.executable, script, "--kinds", "benchmarl"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "BENCHMARL_PYTHON": missing},
-    )
-    assert out.returncode == 2 and out.stdout == ""
-    assert out.stderr == (
-        f"error: no BenchMARL python at {missing} (--benchmarl-python or BENCHMARL_PYTHON; "
-        "benchmarks/peers/README.md makes the venv)\n"
-    )
     out = subprocess.run(
         [sys.executable, script, "--kinds", "benchmarl", "--benchmarl-python", sys.executable, "--episodes", "3"],
         capture_output=True,

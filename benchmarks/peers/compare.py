@@ -253,20 +253,14 @@ def main() -> None:
         parser.error("only simple_spread is wired here (its --n-agents)")
     if args.warmup_episodes is None:
         args.warmup_episodes = -(-args.learning_starts // args.max_cycles)
-    if any(kind.startswith("agilerl") for kind in args.kinds) and not os.path.exists(args.agilerl_python):
-        print(
-            f"error: no AgileRL python at {args.agilerl_python} (--agilerl-python or AGILERL_PYTHON; "
-            "benchmarks/peers/README.md makes the venv)",
-            file=sys.stderr,
-        )
-        sys.exit(2)
-    if "benchmarl" in args.kinds and not os.path.exists(args.benchmarl_python):
-        print(
-            f"error: no BenchMARL python at {args.benchmarl_python} (--benchmarl-python or BENCHMARL_PYTHON; "
-            "benchmarks/peers/README.md makes the venv)",
-            file=sys.stderr,
-        )
-        sys.exit(2)
+    for peer, name, python in (("agilerl", "AgileRL", args.agilerl_python), ("benchmarl", "BenchMARL", args.benchmarl_python)):
+        if any(kind.startswith(peer) for kind in args.kinds) and not os.path.exists(python):
+            print(
+                f"error: no {name} python at {python} (--{peer}-python or {peer.upper()}_PYTHON; "
+                "benchmarks/peers/README.md makes the venv)",
+                file=sys.stderr,
+            )
+            sys.exit(2)
     if "benchmarl" in args.kinds and any(
         episodes * args.max_cycles % BENCHMARL_FRAMES_PER_BATCH
         for episodes in (args.warmup_episodes, args.warmup_episodes + args.episodes)
