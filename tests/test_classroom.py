@@ -54,6 +54,40 @@ def test_list_names_every_exercise_with_its_place_and_tests():
         assert exercise.tests[0] in line and ".py:" in line
 
 
+def readme_teacher_commands() -> list[str]:
+    """The README's "For teachers" commands as written: backslash lines joined, comments dropped."""
+    with open(os.path.join(ROOT, "README.md")) as f:
+        section = f.read().split("## For teachers", 1)[1].split("\n## ", 1)[0]
+    joined = section.replace("\\\n", " ")
+    return [line.split("  #")[0].strip() for line in joined.splitlines() if line.strip().startswith("python classroom/")]
+
+
+def test_the_readmes_teacher_commands_work_as_written(tmp_path):
+    """Run from the checkout's root, exactly as the README gives them. Before, its `--out hw1` was
+    inside the project, which make refuses: the first command a teacher copies failed."""
+    project = tmp_path / "project"  # the README's ../hw1 lands in tmp_path, not beside the real checkout
+    shutil.copytree(
+        ROOT,
+        project,
+        ignore=shutil.ignore_patterns(".git", "results", "runs", "sweeps", ".venv*", "__pycache__", ".pytest_cache"),
+    )
+    commands = readme_teacher_commands()
+    assert [shlex.split(c)[2] for c in commands] == ["list", "make", "grade", "grade"], commands
+    (project / "returned").mkdir()
+    for command in commands:
+        if "--submissions" in command:
+            shutil.copytree(tmp_path / "hw1", project / "returned" / "alice")  # one student's return: the copy as given
+        argv = shlex.split(command)
+        result = subprocess.run([sys.executable, *argv[1:]], cwd=project, capture_output=True, text=True, timeout=900, env=ENV)
+        # a blank copy scores 0 and grade says so with exit 1; anything else is the command failing
+        assert result.returncode in ((0,) if argv[2] != "grade" else (1,)), command + "\n" + result.stdout + result.stderr
+        assert "error:" not in result.stderr, command + "\n" + result.stderr
+    assert (tmp_path / "hw1.teacher.json").exists() and (tmp_path / "hw1.autograder.zip").exists()
+    assert json.loads((project / "results.json").read_text())["score"] == 0
+    with open(project / "scores.csv") as f:
+        assert [row["submission"] for row in csv.DictReader(f)] == ["alice"]
+
+
 def test_reference_passes_every_exercises_tests():
     nodes = [node for exercise in assign.EXERCISES for node in exercise.tests]
     result = pytest_in(ROOT, nodes)
